@@ -18,6 +18,9 @@ pub struct RunArgs {
     /// Write output frames to this candump -L log instead of `daemon.output_interface`.
     #[arg(long)]
     pub output_log: Option<PathBuf>,
+    /// Also write the final counters (the summary printed at exit) to this JSON file.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
     /// Input log timing.
     #[arg(long, value_enum, default_value_t = Pace::Fast)]
     pub pace: Pace,
@@ -46,7 +49,12 @@ pub fn run_cmd(a: RunArgs) -> Result<()> {
     tracing::info!(?input, ?output, detector = ?cfg.detector.kind, "rinsw run starting");
     let summary = run(&cfg, input, output, a.pace)?;
     tracing::info!(summary = %serde_json::to_string(&summary).unwrap_or_default(), "rinsw run finished");
-    eprintln!("{}", serde_json::to_string_pretty(&summary)?);
+    let json = serde_json::to_string_pretty(&summary)?;
+    eprintln!("{json}");
+    if let Some(p) = &a.summary {
+        std::fs::write(p, format!("{json}\n"))
+            .map_err(|e| anyhow::anyhow!("writing the summary {}: {e}", p.display()))?;
+    }
     Ok(())
 }
 

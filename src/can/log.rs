@@ -60,6 +60,15 @@ impl fmt::Display for Iface {
     }
 }
 
+/// Replay speed of a log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Pace {
+    /// The log's own timing.
+    Original,
+    /// As fast as the consumer goes.
+    Fast,
+}
+
 /// One logged classical data frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct LogRecord {

@@ -1,13 +1,14 @@
 //! CAN: the DBC database and signal packing ([`dbc`]), the frame codecs between CAN frames and
-//! the pipeline's `ImuSample` / `NavOutput` ([`codec`]), and `candump -L` logs ([`log`]).
+//! the pipeline's `ImuSample` / `NavOutput` ([`codec`]), `candump -L` logs ([`log`]) and the
+//! SocketCAN layer ([`socket`]).
 //!
-//! Everything here is pure (no socket, no clock): frames are the small [`CanFrame`] value, so
-//! the same code runs on a log file, in tests and in the daemon. Conversion to and from
-//! socketcan frames belongs to the daemon's socket layer.
+//! Everything but [`socket`] is pure (no socket, no clock): frames are the small [`CanFrame`]
+//! value, so the same code runs on a log file, in tests and in the daemon.
 
 pub mod codec;
 pub mod dbc;
 pub mod log;
+pub mod socket;
 
 /// The project's CAN database (`dbc/rinsw.dbc`), built in so a binary works without the file.
 pub const RINSW_DBC: &str = include_str!("../../dbc/rinsw.dbc");

@@ -19,6 +19,7 @@ use super::{notify, state};
 use crate::can::codec::{ImuAssembler, NavEncoder};
 use crate::can::dbc::Database;
 use crate::can::log::{write_record, Iface, LogReader, LogRecord, Policy};
+use crate::can::socket;
 use crate::can::{CanFrame, RINSW_DBC};
 use crate::config::Config;
 use crate::pipeline::{InitMode, InitPose, Pipeline};
@@ -42,14 +43,7 @@ pub enum Endpoint {
     Log(PathBuf),
 }
 
-/// Replay speed of an input log.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Pace {
-    /// The log's own timing.
-    Original,
-    /// As fast as the pipeline goes.
-    Fast,
-}
+pub use crate::can::log::Pace;
 
 /// What a run did, printed at the end and logged.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -57,6 +51,10 @@ pub struct Summary {
     pub gateway: super::gateway::GatewayCounters,
     pub assembler: crate::can::codec::AssemblerCounters,
     pub pipeline: crate::pipeline::Counters,
+    /// Socket input (zero for a log).
+    pub input: InputCounters,
+    /// Socket output (zero for a log).
+    pub output: OutputCounters,
     pub warm_start: bool,
     pub state_writes: u64,
     /// Peak resident memory of the process (VmHWM), kB; 0 where /proc is absent.
@@ -136,7 +134,9 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
         std::thread::Builder::new()
             .name("rinsw-reader".into())
             .spawn(move || match input {
-                Endpoint::Log(p) => read_log(&p, pace, &in_tx, &stop),
+                Endpoint::Log(p) => {
+                    read_log(&p, pace, &in_tx, &stop).map(|()| InputCounters::default())
+                }
                 Endpoint::Socket(ifname) => read_socket(&ifname, &ids, retry, &in_tx, &stop),
             })?
     };
@@ -146,7 +146,7 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
         std::thread::Builder::new()
             .name("rinsw-writer".into())
             .spawn(move || match output {
-                Endpoint::Log(p) => write_log(&p, out_rx),
+                Endpoint::Log(p) => write_log(&p, out_rx).map(|()| OutputCounters::default()),
                 Endpoint::Socket(ifname) => write_socket(&ifname, retry, out_rx, &stop),
             })?
     };
@@ -156,6 +156,9 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
         ..Summary::default()
     };
     pipeline_loop(&mut gateway, cfg, &in_rx, &out_tx, &mut summary);
+    // Hang up both ways: a reader blocked on a full queue (the pipeline stopped early) gets an
+    // error instead of waiting forever, and the writer sees the end of its input.
+    drop(in_rx);
     drop(out_tx);
     let read = reader
         .join()
@@ -169,8 +172,8 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
     summary.assembler = *gateway.assembler_counters();
     summary.pipeline = *gateway.pipeline_counters();
     summary.peak_rss_kb = peak_rss_kb();
-    read?;
-    written?;
+    summary.input = read?;
+    summary.output = written?;
     Ok(summary)
 }
 
@@ -290,33 +293,8 @@ fn write_log(path: &Path, rx: Receiver<(f64, [CanFrame; 10])>) -> Result<()> {
     Ok(())
 }
 
-fn to_socket_frame(f: &CanFrame) -> Option<socketcan::CanFrame> {
-    use socketcan::{EmbeddedFrame, ExtendedId, Id, StandardId};
-    let id: Id = if f.extended {
-        ExtendedId::new(f.id)?.into()
-    } else {
-        StandardId::new(f.id as u16)?.into()
-    };
-    socketcan::CanFrame::new(id, f.payload())
-}
-
-fn from_socket_frame(f: &socketcan::CanFrame) -> Option<CanFrame> {
-    use socketcan::{EmbeddedFrame, Id};
-    if !matches!(f, socketcan::CanFrame::Data(_)) {
-        return None;
-    }
-    let (id, ext) = match f.id() {
-        Id::Standard(s) => (s.as_raw() as u32, false),
-        Id::Extended(e) => (e.as_raw(), true),
-    };
-    CanFrame::new(id, ext, f.data())
-}
-
 fn unix_now() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
+    socket::unix_seconds(std::time::SystemTime::now())
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime> {
@@ -350,16 +328,38 @@ impl Backoff {
     }
 }
 
+/// What the socket reader saw.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct InputCounters {
+    /// Times the input interface was opened (1 on a run without trouble).
+    pub opens: u64,
+    /// Times an open interface failed (deleted, went down) and was reopened.
+    pub lost: u64,
+    /// Frames the kernel dropped because the daemon's receive queue was full (SO_MEMINFO):
+    /// 0 means no input frame was missed between the bus and the daemon.
+    pub kernel_drops: u64,
+}
+
+/// What the socket writer did.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct OutputCounters {
+    pub opens: u64,
+    /// Output cycles not sent because the output interface could not be opened or written.
+    pub dropped_cycles: u64,
+    pub write_errors: u64,
+}
+
 fn read_socket(
     ifname: &str,
     ids: &[(u32, bool)],
     retry: (u64, u64),
     tx: &SyncSender<In>,
     stop: &AtomicBool,
-) -> Result<()> {
-    use socketcan::{CanFilter, SocketOptions};
+) -> Result<InputCounters> {
+    use socketcan::SocketOptions;
     let rt = runtime()?;
     let mut backoff = Backoff::new(retry);
+    let mut counters = InputCounters::default();
     rt.block_on(async {
         while !stop.load(Ordering::Relaxed) {
             let sock = match socketcan::tokio::CanSocket::open(ifname) {
@@ -371,38 +371,80 @@ fn read_socket(
                     continue;
                 }
             };
-            let filters: Vec<CanFilter> = ids
-                .iter()
-                .map(|&(id, ext)| if ext { CanFilter::new(id | 0x8000_0000, 0x9FFF_FFFF) } else { CanFilter::new(id, 0x7FF | 0x8000_0000) })
-                .collect();
-            if let Err(e) = sock.set_filters(&filters) {
+            counters.opens += 1;
+            if let Err(e) = sock.set_filters(&socket::filters_for(ids)) {
                 tracing::warn!(error = %e, "kernel filters not set: filtering in the daemon");
             }
+            let stamped = sock.set_recv_timestamp(true).is_ok();
             tracing::info!(interface = ifname, "input interface open");
             backoff.reset();
-            loop {
-                let read = tokio::time::timeout(Duration::from_millis(200), sock.read_frame()).await;
-                if stop.load(Ordering::Relaxed) {
-                    return Ok(());
-                }
-                match read {
-                    Err(_) => continue,
-                    Ok(Ok(f)) => {
-                        if let Some(frame) = from_socket_frame(&f) {
-                            if tx.send(In::Frame(frame, unix_now())).is_err() {
-                                return Ok(());
-                            }
-                        }
-                    }
-                    Ok(Err(e)) => {
-                        tracing::warn!(interface = ifname, error = %e, "input interface lost: reopening");
-                        break;
-                    }
+            let end = read_frames(&sock, stamped, tx, stop).await;
+            counters.kernel_drops += socket::socket_drops(&sock).unwrap_or(0);
+            match end {
+                ReadEnd::Stop => break,
+                ReadEnd::Lost(e) => {
+                    counters.lost += 1;
+                    tracing::warn!(interface = ifname, error = %e, "input interface lost: reopening");
                 }
             }
         }
-        Ok(())
+        Ok(counters)
     })
+}
+
+enum ReadEnd {
+    Stop,
+    Lost(std::io::Error),
+}
+
+/// Forward frames with their kernel receive time until a stop or a socket error.
+async fn read_frames(
+    sock: &socketcan::tokio::CanSocket,
+    stamped: bool,
+    tx: &SyncSender<In>,
+    stop: &AtomicBool,
+) -> ReadEnd {
+    loop {
+        let read = if stamped {
+            tokio::time::timeout(Duration::from_millis(200), sock.read_frame_with_timestamp())
+                .await
+                .map(|r| r.map(|(f, t)| (f, socket::unix_seconds(t))))
+        } else {
+            tokio::time::timeout(Duration::from_millis(200), sock.read_frame())
+                .await
+                .map(|r| r.map(|f| (f, unix_now())))
+        };
+        if stop.load(Ordering::Relaxed) {
+            return ReadEnd::Stop;
+        }
+        match read {
+            // Quiet for 200 ms: a deleted or downed interface only sets the socket's error
+            // (POLLERR), which does not wake a reader waiting for data, so look for it.
+            Err(_) => {
+                if let Some(e) = pending_error(sock) {
+                    return ReadEnd::Lost(e);
+                }
+            }
+            Ok(Ok((f, t))) => {
+                if let Some(frame) = socket::from_socket_frame(&f) {
+                    if tx.send(In::Frame(frame, t)).is_err() {
+                        return ReadEnd::Stop;
+                    }
+                }
+            }
+            Ok(Err(e)) => return ReadEnd::Lost(e),
+        }
+    }
+}
+
+/// The error the kernel left on the socket (SO_ERROR), taking it.
+fn pending_error(sock: &socketcan::tokio::CanSocket) -> Option<std::io::Error> {
+    use socketcan::SocketOptions;
+    match sock.get_socket_option_int(libc::SOL_SOCKET, libc::SO_ERROR) {
+        Ok(0) => None,
+        Ok(code) => Some(std::io::Error::from_raw_os_error(code)),
+        Err(e) => Some(e),
+    }
 }
 
 fn write_socket(
@@ -410,48 +452,72 @@ fn write_socket(
     retry: (u64, u64),
     rx: Receiver<(f64, [CanFrame; 10])>,
     stop: &AtomicBool,
-) -> Result<()> {
+) -> Result<OutputCounters> {
     let rt = runtime()?;
+    // Opening a tokio socket registers it with the runtime's reactor: it must be entered.
+    let _entered = rt.enter();
     let mut backoff = Backoff::new(retry);
     let mut sock: Option<socketcan::tokio::CanSocket> = None;
-    let mut dropped = 0u64;
+    let mut counters = OutputCounters::default();
     for (_, frames) in rx {
-        if sock.is_none() {
-            match socketcan::tokio::CanSocket::open(ifname) {
-                Ok(s) => {
-                    tracing::info!(interface = ifname, "output interface open");
-                    backoff.reset();
-                    sock = Some(s);
+        // A write that fails (the interface was deleted or went down) is retried once on a
+        // fresh socket, so an interface that is already back loses no cycle.
+        let mut sent = false;
+        for _attempt in 0..2 {
+            if sock.is_none() {
+                match socketcan::tokio::CanSocket::open(ifname) {
+                    Ok(s) => {
+                        tracing::info!(interface = ifname, "output interface open");
+                        counters.opens += 1;
+                        backoff.reset();
+                        sock = Some(s);
+                    }
+                    Err(e) => {
+                        if (counters.dropped_cycles + 1).is_power_of_two() {
+                            tracing::warn!(interface = ifname, error = %e, dropped_cycles = counters.dropped_cycles + 1, "cannot open the output interface");
+                        }
+                        break;
+                    }
+                }
+            }
+            let Some(s) = &sock else { break };
+            match write_cycle(&rt, s, &frames) {
+                Ok(()) => {
+                    sent = true;
+                    break;
                 }
                 Err(e) => {
-                    dropped += 1;
-                    if dropped.is_power_of_two() {
-                        tracing::warn!(interface = ifname, error = %e, dropped_cycles = dropped, "cannot open the output interface");
-                    }
-                    if !stop.load(Ordering::Relaxed) {
-                        std::thread::sleep(backoff.next().min(Duration::from_millis(50)));
-                    }
-                    continue;
+                    tracing::warn!(interface = ifname, error = %e, "output write failed: reopening");
+                    counters.write_errors += 1;
+                    sock = None;
                 }
             }
         }
-        if let Some(s) = &sock {
-            for f in &frames {
-                let Some(sf) = to_socket_frame(f) else {
-                    continue;
-                };
-                if let Err(e) = rt.block_on(s.write_frame(sf)) {
-                    tracing::warn!(interface = ifname, error = %e, "output write failed: reopening");
-                    sock = None;
-                    break;
-                }
+        if !sent {
+            counters.dropped_cycles += 1;
+            if sock.is_none() && !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(backoff.next().min(Duration::from_millis(50)));
             }
+        }
+    }
+    Ok(counters)
+}
+
+fn write_cycle(
+    rt: &tokio::runtime::Runtime,
+    sock: &socketcan::tokio::CanSocket,
+    frames: &[CanFrame; 10],
+) -> std::io::Result<()> {
+    for f in frames {
+        if let Some(sf) = socket::to_socket_frame(f) {
+            rt.block_on(sock.write_frame(sf))?;
         }
     }
     Ok(())
 }
 
-fn install_signal_handlers(stop: &Arc<AtomicBool>) -> Result<()> {
+/// Set `stop` on SIGTERM or SIGINT (logged), from a thread of its own.
+pub fn install_signal_handlers(stop: &Arc<AtomicBool>) -> Result<()> {
     let stop = stop.clone();
     std::thread::Builder::new()
         .name("rinsw-signals".into())

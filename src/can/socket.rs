@@ -1,0 +1,276 @@
+//! SocketCAN: the one module of `can` that talks to the kernel.
+//!
+//! - conversion between [`CanFrame`] and socketcan's frames;
+//! - kernel ID filters, the socket's receive-queue drop counter and receive buffer size;
+//! - [`play`]: send logged frames onto an interface with their original timing (`rinsw play`,
+//!   the vcan tests, `rinsw bench-latency`);
+//! - [`capture`]: collect frames of given IDs with the kernel's receive time stamps, surviving
+//!   an interface that disappears and comes back.
+//!
+//! The daemon's async reader and writer (`daemon::run`) use the conversions, filters and drop
+//! counter from here.
+
+use super::log::{LogRecord, Pace};
+use super::CanFrame;
+use socketcan::{CanFilter, EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions, StandardId};
+use std::io;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// `SO_MEMINFO` (Linux ≥ 4.6; 55 in the generic and x86/arm socket headers): the socket's memory
+/// counters, whose `SK_MEMINFO_DROPS` entry is the receive-queue overflow count that `candump`
+/// reports through `SO_RXQ_OVFL`.
+const SO_MEMINFO: libc::c_int = 55;
+
+/// Our frame as a socketcan frame; `None` for an identifier that does not fit its format.
+pub fn to_socket_frame(f: &CanFrame) -> Option<socketcan::CanFrame> {
+    let id: Id = if f.extended {
+        ExtendedId::new(f.id)?.into()
+    } else {
+        StandardId::new(u16::try_from(f.id).ok()?)?.into()
+    };
+    socketcan::CanFrame::new(id, f.payload())
+}
+
+/// A received data frame as ours; `None` for remote and error frames.
+pub fn from_socket_frame(f: &socketcan::CanFrame) -> Option<CanFrame> {
+    if !matches!(f, socketcan::CanFrame::Data(_)) {
+        return None;
+    }
+    let (id, ext) = match f.id() {
+        Id::Standard(s) => (u32::from(s.as_raw()), false),
+        Id::Extended(e) => (e.as_raw(), true),
+    };
+    CanFrame::new(id, ext, f.data())
+}
+
+/// Kernel filters that pass exactly these identifiers (standard and extended kept apart).
+pub fn filters_for(ids: &[(u32, bool)]) -> Vec<CanFilter> {
+    const EFF: u32 = 0x8000_0000;
+    ids.iter()
+        .map(|&(id, ext)| {
+            if ext {
+                CanFilter::new(id | EFF, super::EXTENDED_ID_MASK | EFF)
+            } else {
+                CanFilter::new(id, super::STANDARD_ID_MAX | EFF)
+            }
+        })
+        .collect()
+}
+
+/// Frames the kernel dropped for this socket because its receive queue was full.
+pub fn socket_drops(s: &impl SocketOptions) -> io::Result<u64> {
+    // sk_meminfo is SK_MEMINFO_VARS (9) u32s; DROPS is the last.
+    let mut buf = [0u8; 9 * 4];
+    let n = s.get_socket_option_bytes(libc::SOL_SOCKET, SO_MEMINFO, &mut buf)?;
+    let at = libc::SK_MEMINFO_DROPS as usize * 4;
+    if n < at + 4 {
+        return Err(io::Error::new(
+            io::ErrorKind::Unsupported,
+            "SO_MEMINFO without a drop counter",
+        ));
+    }
+    Ok(u64::from(u32::from_ne_bytes([
+        buf[at],
+        buf[at + 1],
+        buf[at + 2],
+        buf[at + 3],
+    ])))
+}
+
+/// Ask for a receive buffer of `bytes` (the kernel caps it at net.core.rmem_max).
+pub fn set_receive_buffer(s: &impl SocketOptions, bytes: usize) -> io::Result<()> {
+    let v = libc::c_int::try_from(bytes).unwrap_or(libc::c_int::MAX);
+    s.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUF, v)
+}
+
+/// Whether a network interface of this name exists now.
+pub fn interface_present(name: &str) -> bool {
+    !name.is_empty()
+        && !name.contains('/')
+        && std::path::Path::new("/sys/class/net").join(name).exists()
+}
+
+/// Seconds since the Unix epoch of a system time (0 before it).
+pub fn unix_seconds(t: SystemTime) -> f64 {
+    t.duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+/// What [`play`] sent.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct PlayStats {
+    pub sent: u64,
+    /// Writes retried because the interface's transmit queue was full (ENOBUFS).
+    pub retries: u64,
+    /// Records with an identifier that cannot be sent (never from a well-formed log).
+    pub unsendable: u64,
+    /// Largest lateness behind the log's timing, s (`Pace::Original`).
+    pub max_late_s: f64,
+}
+
+/// [`play`] stopped on a socket error after sending `stats.sent` frames.
+#[derive(Debug, thiserror::Error)]
+#[error("after {} frames: {source}", stats.sent)]
+pub struct PlayError {
+    pub stats: PlayStats,
+    #[source]
+    pub source: io::Error,
+}
+
+/// Send `records` on `sock` in order, with their logged timing (`Original`, relative to the first
+/// record) or back to back (`Fast`), until done or `stop` is set. A full transmit queue is waited
+/// out (real CAN controllers return ENOBUFS when the bus is saturated); any other error stops.
+pub fn play(
+    sock: &socketcan::CanSocket,
+    records: &[LogRecord],
+    pace: Pace,
+    stop: &AtomicBool,
+) -> Result<PlayStats, PlayError> {
+    let mut stats = PlayStats::default();
+    let start = Instant::now();
+    let t0 = records.first().map_or(0, |r| r.t_us);
+    for r in records {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        if pace == Pace::Original {
+            let due = Duration::from_micros(r.t_us.saturating_sub(t0));
+            match due.checked_sub(start.elapsed()) {
+                Some(wait) => std::thread::sleep(wait),
+                None => {
+                    stats.max_late_s = stats.max_late_s.max((start.elapsed() - due).as_secs_f64())
+                }
+            }
+        }
+        let Some(frame) = to_socket_frame(&r.frame) else {
+            stats.unsendable += 1;
+            continue;
+        };
+        loop {
+            match sock.write_frame(&frame) {
+                Ok(()) => break,
+                Err(e) if e.raw_os_error() == Some(libc::ENOBUFS) => {
+                    stats.retries += 1;
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+                Err(source) => return Err(PlayError { stats, source }),
+            }
+        }
+        stats.sent += 1;
+    }
+    Ok(stats)
+}
+
+/// What [`capture`] collected.
+#[derive(Debug, Clone, Default)]
+pub struct Capture {
+    /// (kernel receive time, s since the Unix epoch; frame), in arrival order.
+    pub frames: Vec<(f64, CanFrame)>,
+    /// Frames the kernel dropped for the capture socket (summed over reopenings).
+    pub drops: u64,
+    /// Times the socket was (re)opened.
+    pub opens: u64,
+}
+
+/// Receive buffer of capture sockets: several seconds of a busy bus.
+const CAPTURE_RCVBUF: usize = 4 << 20;
+
+/// Collect the frames with these identifiers (all frames when `ids` is empty) from `ifname`
+/// until `stop` is set, counting them in `seen` as they come. A missing interface, or one deleted
+/// while capturing, is reopened every 20 ms; the time stamps are the kernel's receive times.
+pub fn capture(ifname: &str, ids: &[(u32, bool)], stop: &AtomicBool, seen: &AtomicU64) -> Capture {
+    let mut cap = Capture::default();
+    while !stop.load(Ordering::Relaxed) {
+        let Ok(sock) = socketcan::CanSocket::open(ifname) else {
+            std::thread::sleep(Duration::from_millis(20));
+            continue;
+        };
+        cap.opens += 1;
+        if !ids.is_empty() {
+            let _ = sock.set_filters(&filters_for(ids));
+        }
+        let _ = set_receive_buffer(&sock, CAPTURE_RCVBUF);
+        let stamped = sock.set_recv_timestamp(true).is_ok();
+        let _ = sock.set_read_timeout(Duration::from_millis(50));
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                // What is still queued was received before the stop: take it.
+                let _ = sock.set_nonblocking(true);
+                while let Ok((f, t)) = read_stamped(&sock, stamped) {
+                    push(&mut cap, f, t, seen);
+                }
+                break;
+            }
+            match read_stamped(&sock, stamped) {
+                Ok((f, t)) => push(&mut cap, f, t, seen),
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                    ) => {}
+                Err(_) => break,
+            }
+        }
+        cap.drops += socket_drops(&sock).unwrap_or(0);
+    }
+    cap
+}
+
+fn read_stamped(
+    sock: &socketcan::CanSocket,
+    stamped: bool,
+) -> io::Result<(socketcan::CanFrame, f64)> {
+    if stamped {
+        let (f, t) = sock.read_frame_with_timestamp()?;
+        Ok((f, unix_seconds(t)))
+    } else {
+        let f = sock.read_frame()?;
+        Ok((f, unix_seconds(SystemTime::now())))
+    }
+}
+
+fn push(cap: &mut Capture, f: socketcan::CanFrame, t: f64, seen: &AtomicU64) {
+    if let Some(frame) = from_socket_frame(&f) {
+        cap.frames.push((t, frame));
+        seen.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_convert_both_ways() {
+        for f in [
+            CanFrame::new(0x032, false, &[1, 2, 3, 4, 5, 6, 7, 8]).expect("frame"),
+            CanFrame::new(0x7FF, false, &[]).expect("frame"),
+            CanFrame::new(0x18FE_F100, true, &[9, 9, 9]).expect("frame"),
+        ] {
+            let s = to_socket_frame(&f).expect("sendable");
+            assert_eq!(from_socket_frame(&s), Some(f));
+        }
+    }
+
+    #[test]
+    fn filters_separate_standard_and_extended() {
+        let f = filters_for(&[(0x032, false), (0x032, true)]);
+        assert_eq!(f.len(), 2);
+        let raw = |c: &CanFilter| -> (u32, u32) {
+            let r: &libc::can_filter = c.as_ref();
+            (r.can_id, r.can_mask)
+        };
+        assert_eq!(raw(&f[0]), (0x032, 0x8000_07FF));
+        assert_eq!(raw(&f[1]), (0x8000_0032, 0x9FFF_FFFF));
+    }
+
+    #[test]
+    fn odd_interface_names_are_absent() {
+        assert!(!interface_present(""));
+        assert!(!interface_present("../etc"));
+        assert!(!interface_present("rinsw-no-such-if"));
+        assert!(interface_present("lo") || !std::path::Path::new("/sys/class/net/lo").exists());
+    }
+}
