@@ -43,6 +43,10 @@ pub enum Command {
     Encode(crate::cli_can::EncodeArgs),
     /// Decode a candump -L log with a DBC: signals as text, or CSV with --csv.
     Decode(crate::cli_can::DecodeArgs),
+    /// Send a candump -L log onto a SocketCAN interface with its timing (replay a drive on vcan).
+    Play(crate::cli_vcan::PlayArgs),
+    /// CAN in -> CAN out latency of the daemon on a live (v)CAN interface: p50 / p99 / max.
+    BenchLatency(crate::cli_vcan::BenchLatencyArgs),
 }
 
 #[derive(Args, Debug, Clone)]
@@ -160,6 +164,8 @@ pub fn main(cli: Cli) -> Result<()> {
         Command::DetectorEval(a) => crate::cli_detector::detector_eval_cmd(a),
         Command::Encode(a) => crate::cli_can::encode_cmd(a),
         Command::Decode(a) => crate::cli_can::decode_cmd(a),
+        Command::Play(a) => crate::cli_vcan::play_cmd(a),
+        Command::BenchLatency(a) => crate::cli_vcan::bench_latency_cmd(a),
     }
 }
 

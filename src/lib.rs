@@ -12,6 +12,7 @@ pub mod cli_can;
 pub mod cli_detector;
 pub mod cli_run;
 pub mod cli_train;
+pub mod cli_vcan;
 pub mod config;
 pub mod daemon;
 pub mod dataset;

@@ -1,3 +1,4 @@
+pub mod child;
 pub mod gateway;
 pub mod notify;
 pub mod run;

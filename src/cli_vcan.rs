@@ -1,0 +1,284 @@
+//! `rinsw play` (a candump log onto a SocketCAN interface, with its timing) and
+//! `rinsw bench-latency` (CAN in → CAN out latency of the daemon on a live interface).
+
+use crate::can::codec::{CodecConfig, ImuAssembler, NavDecoder, Outcome};
+use crate::can::dbc::Database;
+use crate::can::log::{self, Iface, LogRecord, Pace, Policy};
+use crate::can::{socket, CanFrame, RINSW_DBC};
+use crate::daemon::child::DaemonChild;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use serde::Serialize;
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(Args, Debug)]
+pub struct PlayArgs {
+    /// A candump -L log.
+    pub log: PathBuf,
+    /// SocketCAN interface to send on (all frames, whatever interface the log names).
+    #[arg(long, short = 'i', default_value = "vcan0")]
+    pub interface: String,
+    /// Only the frames the log records on this interface (e.g. can1).
+    #[arg(long)]
+    pub bus: Option<String>,
+    /// The log's own timing, or back to back.
+    #[arg(long, value_enum, default_value_t = Pace::Original)]
+    pub pace: Pace,
+}
+
+pub fn play_cmd(a: PlayArgs) -> Result<()> {
+    let (mut records, reader) = log::read_all(&a.log, Policy::Skip)?;
+    if reader.skipped.total() > 0 {
+        eprintln!(
+            "{}: {} lines skipped (malformed, CAN FD, remote or error frames)",
+            a.log.display(),
+            reader.skipped.total()
+        );
+    }
+    if let Some(bus) = &a.bus {
+        records.retain(|r| r.iface.as_str() == bus);
+    }
+    let sock = open_or_explain(&a.interface)?;
+    let stop = stop_on_signals()?;
+    let stats = socket::play(&sock, &records, a.pace, &stop)
+        .with_context(|| format!("sending on {}", a.interface))?;
+    println!(
+        "{}: {} of {} frames sent on {} ({} ENOBUFS retries, {} unsendable, at most {:.1} ms late)",
+        a.log.display(),
+        stats.sent,
+        records.len(),
+        a.interface,
+        stats.retries,
+        stats.unsendable,
+        stats.max_late_s * 1e3
+    );
+    Ok(())
+}
+
+fn open_or_explain(ifname: &str) -> Result<socketcan::CanSocket> {
+    use socketcan::Socket;
+    if !socket::interface_present(ifname) {
+        bail!(
+            "no interface {ifname}: create it with `sudo vcan-scripts/setup-vcan.sh` (needs a kernel with vcan), \
+             or run the vcan suite in a VM with `vcan-scripts/run-tests.sh`"
+        );
+    }
+    socketcan::CanSocket::open(ifname).with_context(|| format!("opening {ifname}"))
+}
+
+fn stop_on_signals() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    crate::daemon::run::install_signal_handlers(&stop)?;
+    Ok(stop)
+}
+
+#[derive(Args, Debug)]
+pub struct BenchLatencyArgs {
+    /// vcan (or CAN) interface the daemon reads and writes.
+    #[arg(long, short = 'i', default_value = "vcan0")]
+    pub interface: String,
+    /// Seconds of simulated 100 Hz IMU traffic to send.
+    #[arg(long, default_value_t = 30.0)]
+    pub seconds: f64,
+    /// Detector of the daemon: lstm, amvd or none.
+    #[arg(long, default_value = "lstm")]
+    pub detector: String,
+    /// Mark the figures as emulated (also when RINSW_EMULATED=1 is set, as
+    /// vcan-scripts/run-tests.sh does inside its VM).
+    #[arg(long)]
+    pub emulated: bool,
+    /// Print the result as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Latency figures of one run.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Latency {
+    /// IMU samples sent (complete input groups seen on the bus).
+    pub samples: usize,
+    /// Samples with a complete output cycle.
+    pub matched: usize,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+}
+
+/// Match each IMU sample on the bus (time stamp of the frame that completed its group) with the
+/// output cycle of the same sample time (time stamp of the cycle's last frame), from one capture
+/// of both directions.
+pub fn latencies(frames: &[(f64, CanFrame)], db: &Database) -> Result<Latency> {
+    let mut asm = ImuAssembler::new(db, &CodecConfig::default())?;
+    let mut dec = NavDecoder::new(db)?;
+    let tick = |t: f64| (t * 1e4).round() as i64;
+    let mut sent: HashMap<i64, f64> = HashMap::new();
+    let mut lat = Vec::new();
+    for &(t, f) in frames {
+        if let Outcome::Sample(s) = asm.push(&f, t) {
+            sent.insert(tick(s.t), t);
+        } else if let Some(r) = dec.push(&f) {
+            if let Some(t_in) = sent.get(&tick(r.t)) {
+                lat.push((t - t_in) * 1e6);
+            }
+        }
+    }
+    lat.sort_by(f64::total_cmp);
+    let pct = |q: f64| -> f64 {
+        if lat.is_empty() {
+            return f64::NAN;
+        }
+        let i = ((q * lat.len() as f64).ceil() as usize).clamp(1, lat.len()) - 1;
+        lat[i]
+    };
+    Ok(Latency {
+        samples: sent.len(),
+        matched: lat.len(),
+        p50_us: pct(0.50),
+        p99_us: pct(0.99),
+        max_us: lat.last().copied().unwrap_or(f64::NAN),
+    })
+}
+
+pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
+    let ifname = &a.interface;
+    let sock = open_or_explain(ifname)?;
+    if !(a.seconds > 0.0 && a.seconds <= 3600.0) {
+        bail!("--seconds must be in (0, 3600], got {}", a.seconds);
+    }
+    let db = Database::parse(RINSW_DBC, "dbc/rinsw.dbc (built in)")?;
+
+    // Traffic: a simulated drive that starts with a stop (the daemon initialises on it).
+    let scenario = crate::sim::urban_drive(a.seconds.max(20.0), 7)?;
+    let drive = crate::sim::simulate(&scenario, 100.0, &crate::sim::ImuErrors::mti300(), 7)?;
+    let mut enc = crate::can::codec::ImuEncoder::new(&db, &CodecConfig::default())?;
+    let iface = Iface::new("can0").context("interface name")?;
+    let n = ((a.seconds * 100.0) as usize).min(drive.imu.len());
+    let records: Vec<LogRecord> = log::imu_records(&mut enc, &drive.imu[..n], iface)?;
+
+    let dir = std::env::temp_dir().join(format!("rinsw-bench-latency-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let exe = std::env::current_exe()?;
+    let env = [
+        ("RINSW_DAEMON__INPUT_INTERFACE", ifname.clone()),
+        ("RINSW_DAEMON__OUTPUT_INTERFACE", ifname.clone()),
+        (
+            "RINSW_DAEMON__STATE_FILE",
+            dir.join("state.json").display().to_string(),
+        ),
+        ("RINSW_DETECTOR__KIND", a.detector.clone()),
+    ];
+    let mut daemon = DaemonChild::spawn(&exe, &dir, "daemon", &[], &env)?;
+    if !daemon.wait_for_log("input interface open", 1, Duration::from_secs(120)) {
+        let text = daemon.log_text();
+        bail!("the daemon did not open {ifname} within 120 s:\n{text}");
+    }
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut ids: Vec<(u32, bool)> = ImuAssembler::new(&db, &CodecConfig::default())?
+        .input_ids()
+        .collect();
+    ids.extend(
+        crate::can::codec::NavEncoder::new(&db, Default::default())?
+            .ids()
+            .iter()
+            .map(|&id| (id, false)),
+    );
+    let cap = {
+        let stop = stop.clone();
+        let ifname = ifname.clone();
+        std::thread::spawn(move || {
+            socket::capture(&ifname, &ids, &stop, &std::sync::atomic::AtomicU64::new(0))
+        })
+    };
+    std::thread::sleep(Duration::from_millis(200));
+    let played = socket::play(&sock, &records, Pace::Original, &AtomicBool::new(false));
+    std::thread::sleep(Duration::from_millis(500));
+    let ended = daemon.terminate(Duration::from_secs(30))?;
+    stop.store(true, Ordering::Relaxed);
+    let cap = cap
+        .join()
+        .map_err(|_| anyhow::anyhow!("capture thread panicked"))?;
+    let played = played.with_context(|| format!("sending on {ifname}"))?;
+    let l = latencies(&cap.frames, &db)?;
+    let _ = std::fs::remove_dir_all(&dir);
+
+    let emulated = a.emulated || std::env::var("RINSW_EMULATED").is_ok_and(|v| v == "1");
+    let kind = if emulated {
+        "EMULATED (inside a CPU-emulating VM: relative figures only, not real-time figures)"
+    } else {
+        "host"
+    };
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({"interface": ifname, "detector": a.detector, "emulated": emulated,
+                "frames_sent": played.sent, "capture_drops": cap.drops, "latency": l})
+        );
+    } else {
+        println!(
+            "CAN in -> CAN out latency on {ifname}, detector {} ({kind}):\n  \
+             {} samples sent ({} frames), {} output cycles matched, capture drops {}\n  \
+             p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+            a.detector, l.samples, played.sent, l.matched, cap.drops, l.p50_us, l.p99_us, l.max_us
+        );
+    }
+    if !ended.status.success() {
+        bail!("the daemon exited with {}:\n{}", ended.status, ended.log);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::can::codec::{ImuEncoder, NavEncoder};
+    use crate::nav::imu::ImuSample;
+    use crate::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
+    use nalgebra::Vector3;
+
+    /// Input groups and their output cycles, interleaved as on a bus, with known delays.
+    #[test]
+    fn latencies_pair_samples_with_their_output_cycle() {
+        let db = Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc");
+        let mut enc = ImuEncoder::new(&db, &CodecConfig::default()).expect("encoder");
+        let mut nav = NavEncoder::new(&db, Default::default()).expect("nav encoder");
+        let mut pipeline = Pipeline::new(
+            PipelineConfig::default(),
+            Box::new(crate::detector::NoDetector),
+            InitMode::Stop(InitPose::Fixed {
+                yaw: 0.0,
+                position: Vector3::zeros(),
+            }),
+        );
+        let mut frames = Vec::new();
+        let delays_us = [100.0, 300.0, 200.0, 400.0];
+        for (k, delay_us) in delays_us.iter().enumerate() {
+            let s = ImuSample::new(
+                1.0 + 0.01 * k as f64,
+                Vector3::zeros(),
+                Vector3::new(0.0, 0.0, 9.80665),
+            );
+            let t_in = 100.0 + k as f64 * 0.01;
+            for f in enc.encode(&s).expect("encode").frames() {
+                frames.push((t_in, *f));
+            }
+            let out = pipeline.step(&s).expect("valid");
+            let cycle = nav.encode(&out, pipeline.counters(), "none");
+            if k == 2 {
+                continue; // an output cycle lost on the bus
+            }
+            for f in cycle {
+                frames.push((t_in + delay_us * 1e-6, f));
+            }
+        }
+        let l = latencies(&frames, &db).expect("latencies");
+        assert_eq!((l.samples, l.matched), (4, 3));
+        assert!((l.p50_us - 300.0).abs() < 1e-3, "{l:?}");
+        assert!((l.max_us - 400.0).abs() < 1e-3, "{l:?}");
+        assert!((l.p99_us - 400.0).abs() < 1e-3, "{l:?}");
+    }
+}
