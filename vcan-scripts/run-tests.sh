@@ -1,0 +1,85 @@
+#!/usr/bin/env bash
+# Run the vcan integration suite (tests/vcan.rs) and `rinsw bench-latency` on real SocketCAN:
+# directly when this machine's kernel has vcan, otherwise inside a throwaway VM that boots
+# Debian's kernel over the host's root filesystem (virtme-ng, CPU emulation; ~30 s to boot).
+# Exits with the suite's status; its output (one line of counts per scenario) is printed.
+#
+#   vcan-scripts/run-tests.sh [test-name-filter]
+#
+# Environment:
+#   RINSW_VCAN_VM=auto|always|never   where to run (default auto: host if it has vcan)
+#   RINSW_VM_KERNEL=/boot/vmlinuz-... kernel for the VM (default: newest /boot/vmlinuz-*-amd64)
+#   RINSW_VM_TIMEOUT=1800             seconds before the VM is killed
+# Needs for the VM: qemu-system-x86, linux-image-amd64, busybox-static, can-utils (apt) and
+# virtme-ng (pip); .ci/run installs them.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+
+# --inside: the part that runs where vcan exists (host or VM). Arguments: test binary, filter.
+if [ "${1:-}" = "--inside" ]; then
+  shift
+  test_bin=$1; shift
+  "$root/vcan-scripts/setup-vcan.sh" vcan0 vcan1
+  export RINSW_VCAN_REQUIRED=1 RAYON_NUM_THREADS=1
+  rc=0
+  "$test_bin" --test-threads=1 --nocapture "$@" || rc=$?
+  if [ $# -eq 0 ]; then
+    echo "== rinsw bench-latency (20 s of 100 Hz IMU frames through the daemon on vcan0)"
+    "$root/target/debug/rinsw" bench-latency --interface vcan0 --seconds 20 || rc=$?
+  fi
+  [ -n "${RINSW_VCAN_RC:-}" ] && echo "$rc" > "$RINSW_VCAN_RC"
+  exit "$rc"
+fi
+
+# Build on the host: the VM sees the same paths, read-only.
+echo "== building the daemon and the vcan test binary"
+cargo build -j2 --bin rinsw
+test_bin=$(cargo test -j2 --test vcan --no-run --message-format=json \
+  | grep '"name":"vcan"' | grep '"executable":"' \
+  | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n 1)
+if [ -z "$test_bin" ] || [ ! -x "$test_bin" ]; then
+  echo "run-tests: could not find the vcan test binary" >&2
+  exit 1
+fi
+
+host_has_vcan() {
+  [ -d /sys/module/vcan ] || modprobe vcan 2>/dev/null
+}
+
+mode=${RINSW_VCAN_VM:-auto}
+if [ "$mode" = never ] || { [ "$mode" = auto ] && host_has_vcan; }; then
+  echo "== vcan on this machine's kernel ($(uname -r))"
+  if [ "$(id -u)" -eq 0 ]; then
+    exec "$0" --inside "$test_bin" "$@"
+  else
+    exec sudo -E "$0" --inside "$test_bin" "$@"
+  fi
+fi
+
+kernel=${RINSW_VM_KERNEL:-$(ls -1 /boot/vmlinuz-*-amd64 2>/dev/null | sort -V | tail -n 1)}
+if [ -z "$kernel" ] || [ ! -r "$kernel" ]; then
+  echo "run-tests: this kernel has no vcan and no VM kernel was found (apt-get install linux-image-amd64)" >&2
+  exit 1
+fi
+if ! command -v vng >/dev/null 2>&1; then
+  echo "run-tests: this kernel has no vcan and virtme-ng is missing (pip install virtme-ng)" >&2
+  exit 1
+fi
+rw="$root/target/vcan-vm"
+mkdir -p "$rw"
+rm -f "$rw/rc"
+echo "== no vcan in this kernel ($(uname -r)): running inside a VM with $kernel (CPU emulation: timings are emulated)"
+args=""
+for a in "$@"; do args="$args $(printf '%q' "$a")"; done
+timeout "${RINSW_VM_TIMEOUT:-1800}" vng --run "$kernel" --user root --disable-kvm --cpus 2 --memory 2G \
+  --rwdir "$rw" \
+  --exec "cd $(printf '%q' "$root") && RINSW_EMULATED=1 RINSW_VCAN_RC=$(printf '%q' "$rw/rc") vcan-scripts/run-tests.sh --inside $(printf '%q' "$test_bin")$args" \
+  </dev/null || true
+if [ ! -s "$rw/rc" ]; then
+  echo "run-tests: the VM ended without a test result (boot failure or timeout)" >&2
+  exit 1
+fi
+rc=$(cat "$rw/rc")
+echo "== vcan suite exit status: $rc"
+exit "$rc"
