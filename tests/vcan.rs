@@ -296,6 +296,8 @@ fn n(v: &serde_json::Value, path: &str) -> u64 {
 /// One daemon run, stopped, with its outputs decoded and the offline pipeline beside it.
 struct Finished {
     summary: serde_json::Value,
+    /// The daemon's log.
+    log: String,
     cap: Capture,
     decoded: Vec<NavRecord>,
     dec: NavDecoderCounters,
@@ -318,12 +320,13 @@ fn finish(
 
 fn finish_with(daemon: DaemonChild, listener: Listener, off: Offline) -> Finished {
     listener.wait_for(10 * off.outputs.len() as u64, Duration::from_secs(60));
-    let (_, summary) = stop_daemon(daemon);
+    let (ended, summary) = stop_daemon(daemon);
     let cap = listener.finish();
     let (decoded, dec) = decode(&cap);
     let (dp, dh) = compare(&decoded, &off.outputs);
     Finished {
         summary,
+        log: ended.log,
         cap,
         decoded,
         dec,
@@ -658,8 +661,14 @@ fn interface_deleted_and_recreated_mid_run_is_reopened() {
             n(summary, "output.dropped_cycles"),
         ),
     );
-    assert_eq!(n(summary, "input.opens"), 2);
-    assert_eq!(n(summary, "input.lost"), 1);
+    for line in run.log.lines().filter(|l| l.contains("interface")) {
+        println!("  daemon: {line}");
+    }
+    // One loss at least. A deletion is two events (down, then unregistered): the reader can
+    // reopen on the dying interface between them and lose it once more (seen once in CI:
+    // opens 3, lost 2). Each loss is one reopening, and nothing is missed either way.
+    assert!(n(summary, "input.lost") >= 1, "the deletion was noticed");
+    assert_eq!(n(summary, "input.opens"), n(summary, "input.lost") + 1);
     assert_eq!(n(summary, "output.dropped_cycles"), 0);
     assert!(run.cap.opens >= 2, "the listener saw the interface go too");
     let _ = std::fs::remove_dir_all(&dir);
