@@ -1,5 +1,7 @@
-//! Detector streaming cost on one core (RAYON_NUM_THREADS=1: candle is ~6x slower per step
-//! with 2 threads here). Targets: default model ≤ 50 µs per sample, paper-size ≤ 1 ms.
+//! Detector streaming cost on one core. Targets: default model ≤ 50 µs per sample,
+//! paper-size ≤ 1 ms. The streaming step is the hand-written nalgebra one
+//! (`detector::lstm::stream`); RAYON_NUM_THREADS=1 is still set so that nothing of candle's
+//! thread pool runs beside it.
 //!
 //! - default: the shipped architecture (shared trunk, 2×64, subsample 10) — timed per IMU
 //!   sample (nine of ten only accumulate the block) and per recurrent step;

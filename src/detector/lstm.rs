@@ -332,32 +332,29 @@ pub fn lock_vars(
         .map_err(|_| candle_core::Error::Msg("variable map poisoned".into()))
 }
 
-/// The streaming detector of the pipeline: block features → LSTM step → sigmoid, scores held
-/// between recurrent steps.
+/// The streaming detector of the pipeline: block features → LSTM step ([`stream::StreamNet`],
+/// allocation-free) → sigmoid, scores held between recurrent steps.
 pub struct LstmDetector {
-    model: Model,
-    state: NetState,
+    cfg: ModelConfig,
+    net: stream::StreamNet,
     block: BlockAccumulator,
     scores: Scores,
-    /// Errors from candle at run time (counted; the detector then reports no profile).
-    pub errors: u64,
 }
 
 impl LstmDetector {
     pub fn new(model: Model) -> Result<Self, ModelError> {
-        let state = model.net.zero_state()?;
+        let net = stream::StreamNet::from_model(&model)?;
         let block = BlockAccumulator::new(model.net.cfg.subsample);
         Ok(Self {
-            model,
-            state,
+            cfg: model.net.cfg,
+            net,
             block,
             scores: Scores::default(),
-            errors: 0,
         })
     }
 
     pub fn config(&self) -> &ModelConfig {
-        &self.model.net.cfg
+        &self.cfg
     }
 }
 
@@ -372,26 +369,20 @@ impl Detector for LstmDetector {
 
     fn step(&mut self, s: &ImuSample) -> Scores {
         if let Some(f) = self.block.push(s) {
-            let x = self.model.net.cfg.normalisation.apply(&f);
-            match self.model.net.step(&x, &mut self.state) {
-                Ok(l) => self.scores = Scores(l.map(sigmoid)),
-                Err(_) => {
-                    self.errors += 1;
-                    self.scores = Scores::default();
-                }
-            }
+            let x = self.cfg.normalisation.apply(&f);
+            self.scores = Scores(self.net.step(&x).map(sigmoid));
         }
         self.scores
     }
 
     fn reset(&mut self) {
-        if let Ok(s) = self.model.net.zero_state() {
-            self.state = s;
-        }
+        self.net.reset();
         self.block.reset();
         self.scores = Scores::default();
     }
 }
+
+pub mod stream;
 
 #[cfg(test)]
 mod tests;

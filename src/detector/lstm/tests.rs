@@ -62,6 +62,39 @@ fn streaming_step_equals_whole_sequence_forward() {
 }
 
 #[test]
+fn hand_written_stream_step_equals_candle_step() {
+    for arch in [Arch::Shared, Arch::PerProfile] {
+        let model = Model::init(config(arch), 5).expect("model");
+        let mut fast = stream::StreamNet::from_model(&model).expect("stream net");
+        let mut state = model.net.zero_state().expect("state");
+        for (i, f) in features(60).iter().enumerate() {
+            let a = model.net.step(f, &mut state).expect("candle step");
+            let b = fast.step(f);
+            for k in 0..4 {
+                assert!(
+                    (a[k] - b[k]).abs() < 1e-5,
+                    "{arch:?} step {i} profile {k}: candle {} vs nalgebra {}",
+                    a[k],
+                    b[k]
+                );
+            }
+        }
+        // Reset returns to the zero state: the first step again.
+        fast.reset();
+        let mut state = model.net.zero_state().expect("state");
+        let f = &features(1)[0];
+        assert_eq!(
+            fast.step(f).map(|v| (v * 1e4).round()),
+            model
+                .net
+                .step(f, &mut state)
+                .expect("step")
+                .map(|v| (v * 1e4).round())
+        );
+    }
+}
+
+#[test]
 fn save_load_round_trip_gives_the_same_scores() {
     let model = Model::init(config(Arch::Shared), 11).expect("model");
     let path = tmp("roundtrip.safetensors");
@@ -168,6 +201,6 @@ fn a_long_streaming_run_keeps_no_history() {
         x.t = k as f64 * 0.01;
         det.step(&x);
     }
-    assert_eq!(det.errors, 0);
+    assert!(det.step(&s).0.iter().all(|v| v.is_finite()));
     drop(det);
 }

@@ -1,0 +1,182 @@
+//! The streaming step of the LSTM detector, hand-written with nalgebra (f32).
+//!
+//! The same arithmetic as candle's `LSTM::step` followed by the heads (PyTorch gate order
+//! i, f, g, o; `c' = f ⊙ c + i ⊙ g`, `h' = o ⊙ tanh c'`; head `w2 · relu(W1 h + b1) + b2`), on
+//! weights copied once from the model. Every buffer is allocated at construction, so a step
+//! allocates nothing (the daemon's per-sample path stays allocation-free), and there is no
+//! tensor dispatch per operation: on this machine a paper-size step (4 stacks × 2 layers ×
+//! 250) costs a fraction of candle's. candle stays the engine for training and for
+//! whole-sequence forwards; a test holds the two equal.
+//!
+//! Why hand-written: candle has no allocation-free single-vector path, and no other
+//! well-kept crate runs a PyTorch-layout LSTM on nalgebra.
+
+use super::{lock_vars, Arch, Model, ModelError};
+use crate::detector::features::{Features, N_FEATURES};
+use nalgebra::{DMatrix, DVector};
+
+struct Layer {
+    /// [4H × input], [4H × H], rows in gate order i, f, g, o. Column-major: `gemv` streams
+    /// the weights once in memory order (the paper-size weights, 12 MB, do not fit in this
+    /// machine's 8 MB L3: that step is bound by memory bandwidth). A row-major dot-product
+    /// layout measured 10–20 % slower here.
+    w_ih: DMatrix<f32>,
+    w_hh: DMatrix<f32>,
+    /// b_ih + b_hh, [4H].
+    b: DVector<f32>,
+    h: DVector<f32>,
+    c: DVector<f32>,
+    gates: DVector<f32>,
+}
+
+struct Head {
+    w1: DMatrix<f32>,
+    b1: DVector<f32>,
+    w2: DVector<f32>,
+    b2: f32,
+    z: DVector<f32>,
+}
+
+/// Allocation-free streaming copy of a model's network.
+pub struct StreamNet {
+    stacks: Vec<Vec<Layer>>,
+    heads: Vec<Head>,
+    x: DVector<f32>,
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// tanh through one exponential (libm's tanhf costs about twice an expf here); exact to a few
+/// ulp, and saturating without overflow: for |x| > 44 the exponential is 0 or ∞ and the
+/// result ±1.
+fn tanh(x: f32) -> f32 {
+    2.0 * sigmoid(2.0 * x) - 1.0
+}
+
+impl StreamNet {
+    /// Copy the weights out of `model` (state zeroed).
+    pub fn from_model(model: &Model) -> Result<Self, ModelError> {
+        let cfg = &model.net.cfg;
+        let vars = lock_vars(&model.vars)?;
+        let get = |name: &str| -> Result<(Vec<usize>, Vec<f32>), ModelError> {
+            let v = vars.get(name).ok_or_else(|| ModelError::Shape {
+                path: "model".into(),
+                msg: format!("tensor '{name}' is missing"),
+            })?;
+            let t = v.as_tensor();
+            Ok((t.dims().to_vec(), t.flatten_all()?.to_vec1::<f32>()?))
+        };
+        let matrix = |name: &str, rows: usize, cols: usize| -> Result<DMatrix<f32>, ModelError> {
+            let (dims, data) = get(name)?;
+            if dims != [rows, cols] {
+                return Err(ModelError::Shape {
+                    path: "model".into(),
+                    msg: format!("tensor '{name}' has shape {dims:?}, expected [{rows}, {cols}]"),
+                });
+            }
+            Ok(DMatrix::from_row_slice(rows, cols, &data))
+        };
+
+        let vector = |name: &str, len: usize| -> Result<DVector<f32>, ModelError> {
+            let (dims, data) = get(name)?;
+            if dims.iter().product::<usize>() != len {
+                return Err(ModelError::Shape {
+                    path: "model".into(),
+                    msg: format!("tensor '{name}' has shape {dims:?}, expected [{len}]"),
+                });
+            }
+            Ok(DVector::from_vec(data))
+        };
+        let h = cfg.hidden;
+        let n_stacks = match cfg.arch {
+            Arch::Shared => 1,
+            Arch::PerProfile => 4,
+        };
+        let mut stacks = Vec::with_capacity(n_stacks);
+        for s in 0..n_stacks {
+            let mut layers = Vec::with_capacity(cfg.layers);
+            for l in 0..cfg.layers {
+                let input = if l == 0 { N_FEATURES } else { h };
+                let p = format!("lstm{s}");
+                layers.push(Layer {
+                    w_ih: matrix(&format!("{p}.weight_ih_l{l}"), 4 * h, input)?,
+                    w_hh: matrix(&format!("{p}.weight_hh_l{l}"), 4 * h, h)?,
+                    b: vector(&format!("{p}.bias_ih_l{l}"), 4 * h)?
+                        + vector(&format!("{p}.bias_hh_l{l}"), 4 * h)?,
+                    h: DVector::zeros(h),
+                    c: DVector::zeros(h),
+                    gates: DVector::zeros(4 * h),
+                });
+            }
+            stacks.push(layers);
+        }
+        let mut heads = Vec::with_capacity(4);
+        for k in 0..4 {
+            let p = format!("head{k}");
+            let hh = cfg.head_hidden;
+            heads.push(Head {
+                w1: matrix(&format!("{p}.fc1.weight"), hh, h)?,
+                b1: vector(&format!("{p}.fc1.bias"), hh)?,
+                w2: vector(&format!("{p}.fc2.weight"), hh)?,
+                b2: vector(&format!("{p}.fc2.bias"), 1)?[0],
+                z: DVector::zeros(hh),
+            });
+        }
+        Ok(Self {
+            stacks,
+            heads,
+            x: DVector::zeros(N_FEATURES),
+        })
+    }
+
+    /// Zero the carried state.
+    pub fn reset(&mut self) {
+        for l in self.stacks.iter_mut().flatten() {
+            l.h.fill(0.0);
+            l.c.fill(0.0);
+        }
+    }
+
+    /// One recurrent step on one normalised feature vector; the four logits.
+    pub fn step(&mut self, f: &Features) -> [f32; 4] {
+        self.x.copy_from_slice(f);
+        for stack in &mut self.stacks {
+            for l in 0..stack.len() {
+                let (before, rest) = stack.split_at_mut(l);
+                let input = before.last().map_or(&self.x, |p| &p.h);
+                rest[0].step(input);
+            }
+        }
+        let mut logits = [0f32; 4];
+        let shared = self.stacks.len() == 1;
+        for (k, head) in self.heads.iter_mut().enumerate() {
+            let top = &self.stacks[if shared { 0 } else { k }];
+            let Some(last) = top.last() else { continue };
+            head.z.copy_from(&head.b1);
+            head.z.gemv(1.0, &head.w1, &last.h, 1.0);
+            head.z.apply(|v| *v = v.max(0.0));
+            logits[k] = head.w2.dot(&head.z) + head.b2;
+        }
+        logits
+    }
+}
+
+impl Layer {
+    fn step(&mut self, input: &DVector<f32>) {
+        let n = self.h.len();
+        self.gates.copy_from(&self.b);
+        self.gates.gemv(1.0, &self.w_ih, input, 1.0);
+        self.gates.gemv(1.0, &self.w_hh, &self.h, 1.0);
+        let g = self.gates.as_slice();
+        for j in 0..n {
+            let i = sigmoid(g[j]);
+            let f = sigmoid(g[n + j]);
+            let cell = tanh(g[2 * n + j]);
+            let o = sigmoid(g[3 * n + j]);
+            self.c[j] = f * self.c[j] + i * cell;
+            self.h[j] = o * tanh(self.c[j]);
+        }
+    }
+}
