@@ -12,28 +12,9 @@ use rinsw::nav::iekf::{NavState, Vector15};
 use rinsw::nav::imu::{ImuSample, MotionFlags};
 use rinsw::nav::lie::Se23;
 use rinsw::pipeline::{Counters, NavOutput, Status};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
-#[global_allocator]
-static A: Counting = Counting;
+mod alloc_counter;
+use alloc_counter::allocations;
 
 #[test]
 fn codecs_do_not_allocate_per_frame() {
@@ -86,12 +67,12 @@ fn codecs_do_not_allocate_per_frame() {
     for k in 0..100 {
         run(k);
     }
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = allocations();
     let mut samples = 0;
     for k in 100..1100 {
         samples += run(k);
     }
-    let allocs = ALLOCS.load(Ordering::Relaxed) - before;
+    let allocs = allocations() - before;
     assert_eq!(samples, 1000);
     assert_eq!(
         allocs, 0,

@@ -7,28 +7,9 @@ use rinsw::can::dbc::Database;
 use rinsw::config::Config;
 use rinsw::daemon::gateway::Step;
 use rinsw::daemon::run::build_gateway;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
-#[global_allocator]
-static A: Counting = Counting;
+mod alloc_counter;
+use alloc_counter::allocations;
 
 #[test]
 fn the_running_gateway_does_not_allocate_per_frame() {
@@ -60,13 +41,13 @@ fn the_running_gateway_does_not_allocate_per_frame() {
         gw.last_running().is_some(),
         "the filter runs after the first minute"
     );
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = allocations();
     for f in &frames[half..] {
         if let Step::Sample { send: true } = gw.on_frame(f, 0.0) {
             outputs += 1;
         }
     }
-    let allocs = ALLOCS.load(Ordering::Relaxed) - before;
+    let allocs = allocations() - before;
     println!(
         "{} frames, {outputs} output cycles, {allocs} allocations in the second half",
         frames.len()

@@ -34,6 +34,16 @@ pub enum Arch {
     PerProfile,
 }
 
+impl Arch {
+    /// LSTM stacks of the layout.
+    pub fn stacks(self) -> usize {
+        match self {
+            Arch::Shared => 1,
+            Arch::PerProfile => 4,
+        }
+    }
+}
+
 /// Everything needed to rebuild the network from its file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelConfig {
@@ -84,12 +94,8 @@ pub struct NetState(Vec<Vec<LSTMState>>);
 impl LstmNet {
     /// Build the network; its variables are created in `vb` (a `VarMap` when training).
     pub fn new(cfg: ModelConfig, vb: VarBuilder) -> Result<Self, candle_core::Error> {
-        let n_stacks = match cfg.arch {
-            Arch::Shared => 1,
-            Arch::PerProfile => 4,
-        };
-        let mut stacks = Vec::with_capacity(n_stacks);
-        for s in 0..n_stacks {
+        let mut stacks = Vec::with_capacity(cfg.arch.stacks());
+        for s in 0..cfg.arch.stacks() {
             let mut layers = Vec::with_capacity(cfg.layers);
             for l in 0..cfg.layers {
                 let input = if l == 0 { N_FEATURES } else { cfg.hidden };

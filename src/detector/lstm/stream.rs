@@ -11,7 +11,7 @@
 //! Why hand-written: candle has no allocation-free single-vector path, and no other
 //! well-kept crate runs a PyTorch-layout LSTM on nalgebra.
 
-use super::{lock_vars, Arch, Model, ModelError};
+use super::{lock_vars, Model, ModelError};
 use crate::detector::features::{Features, N_FEATURES};
 use nalgebra::{DMatrix, DVector};
 
@@ -90,12 +90,8 @@ impl StreamNet {
             Ok(DVector::from_vec(data))
         };
         let h = cfg.hidden;
-        let n_stacks = match cfg.arch {
-            Arch::Shared => 1,
-            Arch::PerProfile => 4,
-        };
-        let mut stacks = Vec::with_capacity(n_stacks);
-        for s in 0..n_stacks {
+        let mut stacks = Vec::with_capacity(cfg.arch.stacks());
+        for s in 0..cfg.arch.stacks() {
             let mut layers = Vec::with_capacity(cfg.layers);
             for l in 0..cfg.layers {
                 let input = if l == 0 { N_FEATURES } else { h };
