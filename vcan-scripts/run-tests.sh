@@ -75,7 +75,9 @@ for a in "$@"; do args="$args $(printf '%q' "$a")"; done
 timeout "${RINSW_VM_TIMEOUT:-1800}" vng --run "$kernel" --user root --disable-kvm --cpus 2 --memory 2G \
   --rwdir "$rw" \
   --exec "cd $(printf '%q' "$root") && RINSW_EMULATED=1 RINSW_VCAN_RC=$(printf '%q' "$rw/rc") vcan-scripts/run-tests.sh --inside $(printf '%q' "$test_bin")$args" \
-  </dev/null || true
+  </dev/null 2>&1 | cat || true
+# (Through a pipe: QEMU opens the console as a file on /proc/self/fd/1 and would truncate a
+# log file that our stdout is redirected to, losing everything printed before the VM.)
 if [ ! -s "$rw/rc" ]; then
   echo "run-tests: the VM ended without a test result (boot failure or timeout)" >&2
   exit 1
