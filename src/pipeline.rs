@@ -91,6 +91,12 @@ pub enum InitMode {
     Stop(InitPose),
     /// Start at the first sample from a given state and covariance.
     Given(Box<(NavState, Cov15)>),
+    /// Resume from a state saved at sample time `t` (the daemon's warm start). When the first
+    /// sample follows it on the same clock by at most `limits.max_gap_s`, the state is first
+    /// propagated over that interval (as over a gap, with that sample's input): the IMU kept
+    /// running while the daemon restarted. Otherwise (the IMU restarted its clock, or a long
+    /// outage) it starts from the saved state as it is.
+    Resume(Box<(NavState, Cov15)>, f64),
 }
 
 /// Pipeline status on each output.
@@ -302,6 +308,24 @@ impl Pipeline {
                 let (x, p) = **given;
                 self.filter = Some(Iekf::new(x, p, self.cfg.filter));
             }
+            InitMode::Resume(saved, t) => {
+                let (x, p) = **saved;
+                let mut f = Iekf::new(x, p, self.cfg.filter);
+                let dt = s.t - t;
+                if dt > 0.0 && dt <= self.cfg.limits.max_gap_s {
+                    let u = ImuInput {
+                        gyro: s.gyro,
+                        acc: s.acc,
+                    };
+                    let z = if self.cfg.pure_integration {
+                        MotionFlags::NONE
+                    } else {
+                        flags
+                    };
+                    f.propagate(&u, dt, z);
+                }
+                self.filter = Some(f);
+            }
             InitMode::Stop(pose) => {
                 // Without a detector (`none`), the variance test decides what a stop is.
                 let hint = (self.detector.name() != "none").then_some(flags.vel);
@@ -360,6 +384,38 @@ mod tests {
         assert_eq!(out.status, Status::Running);
         assert!((out.state.gyro_bias.x - 0.001).abs() < 1e-9);
         assert!((out.state.chi.p - Vector3::new(1.0, 2.0, 0.0)).norm() < 1e-3);
+    }
+
+    #[test]
+    fn a_resumed_state_is_carried_over_the_restart_on_the_same_clock() {
+        let mut x = NavState {
+            chi: crate::nav::lie::Se23::identity(),
+            gyro_bias: Vector3::new(1e-4, 0.0, 0.0),
+            acc_bias: Vector3::zeros(),
+        };
+        x.chi.v = Vector3::new(10.0, 0.0, 0.0);
+        let p0 = Cov15::identity() * 1e-4;
+        let cruise = |t: f64| ImuSample::new(t, Vector3::new(1e-4, 0.0, 0.0), -GRAVITY);
+        let resumed = |first: f64| {
+            let init = InitMode::Resume(Box::new((x, p0)), 100.0);
+            let mut p = Pipeline::new(PipelineConfig::default(), Box::new(NoDetector), init);
+            p.step(&cruise(first)).expect("valid")
+        };
+        // Saved at 100 s, first sample 0.5 s later: 5 m further east, biases kept.
+        let out = resumed(100.5);
+        assert_eq!(out.status, Status::Running);
+        assert!(
+            (out.state.chi.p - Vector3::new(5.0, 0.0, 0.0)).norm() < 1e-6,
+            "{}",
+            out.state.chi.p
+        );
+        assert_eq!(out.state.gyro_bias, x.gyro_bias);
+        // An IMU clock that restarted (earlier time) or a long outage: the saved state as is.
+        for first in [3.0, 100.0 + 60.0] {
+            let out = resumed(first);
+            assert_eq!(out.state.chi.p, Vector3::zeros(), "first sample at {first}");
+            assert_eq!(out.state.chi.v, x.chi.v);
+        }
     }
 
     #[test]

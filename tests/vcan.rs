@@ -713,7 +713,7 @@ fn sigterm_then_restart_warm_starts_from_the_state_file() {
         b,
         listener,
         &second,
-        InitMode::Given(Box::new(state.to_nav())),
+        InitMode::Resume(Box::new(state.to_nav()), state.t),
     );
     let (end_a, start_b) = (
         run_a.decoded.last().expect("a"),

@@ -79,7 +79,7 @@ pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
     let (init, warm) = match state::load(&cfg.daemon.state_file) {
         Ok(Some(s)) => {
             tracing::info!(file = %cfg.daemon.state_file.display(), t = s.t, "warm start from the state file");
-            (InitMode::Given(Box::new(s.to_nav())), true)
+            (InitMode::Resume(Box::new(s.to_nav()), s.t), true)
         }
         Ok(None) => (
             InitMode::Stop(InitPose::Fixed {

@@ -115,7 +115,7 @@ impl State {
         }
     }
 
-    /// x̂ and P back, ready for `pipeline::InitMode::Given`. The quaternion is normalised.
+    /// x̂ and P back, ready for `pipeline::InitMode::Resume` (with [`State::t`]). The quaternion is normalised.
     pub fn to_nav(&self) -> (NavState, Cov15) {
         let a = &self.attitude;
         let q = UnitQuaternion::from_quaternion(Quaternion::new(a.w, a.x, a.y, a.z));
