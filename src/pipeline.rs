@@ -209,13 +209,9 @@ impl Pipeline {
         let flags = self.cfg.thresholds.flags(&scores);
         let mut update_rows = 0;
 
+        let z = self.measured(flags);
         match (&mut self.filter, self.prev) {
             (Some(filter), Some(prev)) => {
-                let z = if self.cfg.pure_integration {
-                    MotionFlags::NONE
-                } else {
-                    flags
-                };
                 // Across a gap, the mean of the two samples that bracket it (linear
                 // interpolation of the inputs) rather than the first one held: braking or a turn
                 // in progress would otherwise be extrapolated over the whole gap.
@@ -317,12 +313,7 @@ impl Pipeline {
                         gyro: s.gyro,
                         acc: s.acc,
                     };
-                    let z = if self.cfg.pure_integration {
-                        MotionFlags::NONE
-                    } else {
-                        flags
-                    };
-                    f.propagate(&u, dt, z);
+                    f.propagate(&u, dt, self.measured(flags));
                 }
                 self.filter = Some(f);
             }
@@ -336,6 +327,15 @@ impl Pipeline {
                     self.alignment = Some(al);
                 }
             }
+        }
+    }
+
+    /// The flags the filter acts on: none in pure integration.
+    fn measured(&self, flags: MotionFlags) -> MotionFlags {
+        if self.cfg.pure_integration {
+            MotionFlags::NONE
+        } else {
+            flags
         }
     }
 

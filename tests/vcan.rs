@@ -169,10 +169,7 @@ fn listen() -> Listener {
         std::thread::spawn(move || socket::capture(IF, &ids, &stop, &seen))
     };
     // The socket is open well before the first frame is sent.
-    let start = Instant::now();
-    while start.elapsed() < Duration::from_millis(300) {
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    std::thread::sleep(Duration::from_millis(300));
     Listener { stop, seen, handle }
 }
 

@@ -293,10 +293,6 @@ fn write_log(path: &Path, rx: Receiver<(f64, [CanFrame; 10])>) -> Result<()> {
     Ok(())
 }
 
-fn unix_now() -> f64 {
-    socket::unix_seconds(std::time::SystemTime::now())
-}
-
 fn runtime() -> Result<tokio::runtime::Runtime> {
     Ok(tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -412,7 +408,7 @@ async fn read_frames(
         } else {
             tokio::time::timeout(Duration::from_millis(200), sock.read_frame())
                 .await
-                .map(|r| r.map(|f| (f, unix_now())))
+                .map(|r| r.map(|f| (f, socket::unix_seconds(std::time::SystemTime::now()))))
         };
         if stop.load(Ordering::Relaxed) {
             return ReadEnd::Stop;
@@ -453,11 +449,10 @@ fn write_socket(
     rx: Receiver<(f64, [CanFrame; 10])>,
     stop: &AtomicBool,
 ) -> Result<OutputCounters> {
-    let rt = runtime()?;
-    // Opening a tokio socket registers it with the runtime's reactor: it must be entered.
-    let _entered = rt.enter();
+    // A plain blocking socket: this thread only writes, one cycle at a time.
+    use socketcan::Socket;
     let mut backoff = Backoff::new(retry);
-    let mut sock: Option<socketcan::tokio::CanSocket> = None;
+    let mut sock: Option<socketcan::CanSocket> = None;
     let mut counters = OutputCounters::default();
     for (_, frames) in rx {
         // A write that fails (the interface was deleted or went down) is retried once on a
@@ -465,7 +460,7 @@ fn write_socket(
         let mut sent = false;
         for _attempt in 0..2 {
             if sock.is_none() {
-                match socketcan::tokio::CanSocket::open(ifname) {
+                match socketcan::CanSocket::open(ifname) {
                     Ok(s) => {
                         tracing::info!(interface = ifname, "output interface open");
                         counters.opens += 1;
@@ -481,7 +476,7 @@ fn write_socket(
                 }
             }
             let Some(s) = &sock else { break };
-            match write_cycle(&rt, s, &frames) {
+            match write_cycle(s, &frames) {
                 Ok(()) => {
                     sent = true;
                     break;
@@ -503,14 +498,11 @@ fn write_socket(
     Ok(counters)
 }
 
-fn write_cycle(
-    rt: &tokio::runtime::Runtime,
-    sock: &socketcan::tokio::CanSocket,
-    frames: &[CanFrame; 10],
-) -> std::io::Result<()> {
+fn write_cycle(sock: &socketcan::CanSocket, frames: &[CanFrame; 10]) -> std::io::Result<()> {
+    use socketcan::Socket;
     for f in frames {
         if let Some(sf) = socket::to_socket_frame(f) {
-            rt.block_on(sock.write_frame(sf))?;
+            sock.write_frame(&sf)?;
         }
     }
     Ok(())
