@@ -47,12 +47,40 @@ pub struct TrainArgs {
     /// Time budget, minutes: training stops (keeping the best weights) when it is spent.
     #[arg(long, default_value_t = 25.0)]
     pub minutes: f64,
+    /// Loss weight per profile: vel,ang,lat,up.
+    #[arg(long, value_delimiter = ',', default_values_t = [1.0f32, 1.0, 1.0, 1.0])]
+    pub profile_weight: Vec<f32>,
+    /// Extra z_vel loss weight within --boundary-s of a stop's start or end.
+    #[arg(long, default_value_t = 1.0)]
+    pub boundary_weight: f32,
+    #[arg(long, default_value_t = 2.0)]
+    pub boundary_s: f64,
+    /// Largest mounting rotation of the augmentation, degrees (default: 3 × --augment).
+    #[arg(long)]
+    pub mount_deg: Option<f64>,
+    /// Mirror half the training windows left-right (augmentation).
+    #[arg(long)]
+    pub mirror: bool,
+    /// Vibration-gain augmentation: bound v of ln g, the within-block spread scaled by g
+    /// (0 = off; 0.7 ≈ a factor 2 either way).
+    #[arg(long, default_value_t = 0.0)]
+    pub vibration: f64,
 }
 
 fn load_all(dirs: &[PathBuf]) -> Result<Vec<Sequence>> {
     dirs.iter()
         .map(|d| dataset::load(d).with_context(|| format!("loading {}", d.display())))
         .collect()
+}
+
+fn profile_weights(w: &[f32]) -> Result<[f32; 4]> {
+    let w: [f32; 4] = w
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("--profile-weight needs four values, got {}", w.len()))?;
+    if w.iter().any(|x| !x.is_finite() || *x < 0.0) {
+        bail!("--profile-weight: weights must be finite and ≥ 0, got {w:?}");
+    }
+    Ok(w)
 }
 
 pub fn train_cmd(a: TrainArgs) -> Result<()> {
@@ -74,6 +102,17 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         val.len(),
         names(&val)
     );
+    if a.mount_deg
+        .is_some_and(|m| !m.is_finite() || !(0.0..=45.0).contains(&m))
+    {
+        bail!("--mount-deg must be within 0..45 degrees");
+    }
+    if !a.vibration.is_finite() || a.vibration < 0.0 {
+        bail!("--vibration must be finite and ≥ 0, got {}", a.vibration);
+    }
+    if !a.boundary_weight.is_finite() || a.boundary_weight < 0.0 || !a.boundary_s.is_finite() {
+        bail!("--boundary-weight must be finite and ≥ 0 and --boundary-s finite");
+    }
     let cfg = TrainConfig {
         seed: a.seed,
         arch: a.arch,
@@ -83,6 +122,9 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         max_epochs: a.max_epochs,
         batches_per_epoch: a.batches_per_epoch,
         max_minutes: a.minutes,
+        profile_weight: profile_weights(&a.profile_weight)?,
+        boundary_weight: a.boundary_weight,
+        boundary_s: a.boundary_s,
         ..TrainConfig::default()
     };
     let d = cfg.augment;
@@ -92,7 +134,9 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
             acc_noise: d.acc_noise * a.augment,
             gyro_bias: d.gyro_bias * a.augment,
             acc_bias: d.acc_bias * a.augment,
-            mount_deg: d.mount_deg * a.augment,
+            mount_deg: a.mount_deg.unwrap_or(d.mount_deg * a.augment),
+            mirror: a.mirror,
+            vibration: a.vibration,
         },
         ..cfg
     };

@@ -4,7 +4,11 @@
 //!   `max(x, 0) − x·y + log(1 + e^(−|x|))` (candle's built-in form overflows for large
 //!   logits), averaged over the labelled (block, profile) pairs only: a profile the truth does
 //!   not support (WID has no attitude: no ang/lat/up labels) or a block outside the truth is
-//!   masked out.
+//!   masked out. Each entry can be weighted: per profile (`profile_weight`; z^VEL is the one
+//!   the filter freezes on, and the rarest) and, for z^VEL, `boundary_weight` within
+//!   `boundary_s` of a stop's start or end — the deceleration into a stop, its first seconds
+//!   and the moment it ends are where a detector that needs seconds of stillness is wrong, and
+//!   they are a few percent of the samples. Validation (early stopping) uses the same weights.
 //! - Windows of `window_s` seconds with random starts; where a drive has stops of ≥ 1 s, half
 //!   the windows start inside one (paper: "constrains each starting sequence to be a stop"), so
 //!   the recurrent state learns from a known-still beginning, as the filter initialises. Only
@@ -18,12 +22,13 @@
 //! - Augmentation, drawn per window, for moving to another IMU or mounting: white noise added
 //!   to every sample (σ_ω ~ U(0, `gyro_noise`), σ_a ~ U(0, `acc_noise`)), constant bias
 //!   offsets (N(0, `gyro_bias`²), N(0, `acc_bias`²) per axis) and a mounting rotation of
-//!   U(0, `mount_deg`) about a random axis applied to ω and a.
+//!   U(0, `mount_deg`) about a random axis applied to ω and a; optionally a left-right
+//!   mirror of half the windows (`mirror`) and a random gain on the vibration (`vibration`).
 
-use super::features::{sequence_features, Features, Normalisation, N_FEATURES};
+use super::features::{sequence_features, Features, Normalisation, N_FEATURES, STD_FLOOR};
 use super::lstm::{lock_vars, Arch, Model, ModelConfig, ModelError};
 use super::Thresholds;
-use crate::dataset::labels::{ground_truth_labels, long_stops, LabelConfig};
+use crate::dataset::labels::{ground_truth_labels, labelled, long_stops, LabelConfig};
 use crate::dataset::Sequence;
 use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::nav::lie::So3;
@@ -44,6 +49,17 @@ pub struct Augment {
     pub gyro_bias: f64,
     pub acc_bias: f64,
     pub mount_deg: f64,
+    /// Reflect half the windows left-right (y → −y): the same drive in a mirrored world,
+    /// turns the other way; ω = (−ωx, ωy, −ωz), a = (ax, −ay, az). Labels are unchanged.
+    #[serde(default)]
+    pub mirror: bool,
+    /// Vibration gain: each window's within-block spread is scaled by g, ln g ~ U(−v, v)
+    /// shared by the six channels plus N(0, (v/3)²) per channel. A car idles (and rides) with
+    /// a vibration that depends on the engine speed, the load and how the IMU is mounted:
+    /// WID's stops read from 0.1 to 0.8 m/s² of spread in different trials of the same car.
+    /// Applied to the block features (the spread is what they carry of it), so it is exact.
+    #[serde(default)]
+    pub vibration: f64,
 }
 
 impl Default for Augment {
@@ -57,6 +73,8 @@ impl Default for Augment {
             gyro_bias: 0.002,
             acc_bias: 0.05,
             mount_deg: 3.0,
+            mirror: false,
+            vibration: 0.0,
         }
     }
 }
@@ -79,6 +97,12 @@ pub struct TrainConfig {
     pub dropout: f32,
     pub max_minutes: f64,
     pub augment: Augment,
+    /// Loss weight per profile (vel, ang, lat, up).
+    pub profile_weight: [f32; 4],
+    /// Extra loss weight on z^VEL within `boundary_s` of a stop's start or end: the
+    /// deceleration into a stop, its first seconds, the moment it ends.
+    pub boundary_weight: f32,
+    pub boundary_s: f64,
 }
 
 impl Default for TrainConfig {
@@ -99,6 +123,9 @@ impl Default for TrainConfig {
             dropout: 0.4,
             max_minutes: 25.0,
             augment: Augment::default(),
+            profile_weight: [1.0; 4],
+            boundary_weight: 1.0,
+            boundary_s: 2.0,
         }
     }
 }
@@ -112,37 +139,39 @@ pub struct TrainSeq {
     pub mask: Vec<[bool; 4]>,
     /// First sample index of each stop of ≥ 1 s.
     pub stop_starts: Vec<(usize, usize)>,
+    /// Sample indices where the z^VEL label changes (first sample of the new value).
+    pub vel_changes: Vec<usize>,
 }
 
 impl TrainSeq {
     /// Labels from ground truth (paper Sec. V-B, thresholds per source: [`LabelConfig`]).
     pub fn from_sequence(seq: &Sequence) -> Self {
-        let labels = ground_truth_labels(seq, &LabelConfig::for_sequence(seq));
-        let (t0, t1) = match (seq.gt.first(), seq.gt.last()) {
-            (Some(a), Some(b)) => (a.t, b.t),
-            _ => (f64::INFINITY, f64::NEG_INFINITY),
-        };
+        let cfg = LabelConfig::for_sequence(seq);
+        let labels = ground_truth_labels(seq, &cfg);
+        // The samples the truth really labels (inside its span and not in a long gap, where
+        // the flags read NONE = "unknown"), the same ones scoring counts.
+        let covered = labelled(seq, &cfg);
         let av = labels.available;
-        let mask = seq
-            .imu
+        let mask = covered
             .iter()
-            .map(|s| {
-                let covered = s.t >= t0 && s.t <= t1;
-                [
-                    covered && av.vel,
-                    covered && av.ang,
-                    covered && av.lat,
-                    covered && av.up,
-                ]
-            })
+            .map(|&c| [c && av.vel, c && av.ang, c && av.lat, c && av.up])
             .collect();
         let stop_starts = long_stops(seq, &labels, 1.0);
+        let vel_changes = (1..labels.flags.len())
+            .filter(|&i| {
+                av.vel
+                    && covered[i]
+                    && covered[i - 1]
+                    && labels.flags[i].vel != labels.flags[i - 1].vel
+            })
+            .collect();
         Self {
             name: seq.name.clone(),
             imu: seq.imu.clone(),
             flags: labels.flags,
             mask,
             stop_starts,
+            vel_changes,
         }
     }
 }
@@ -159,17 +188,72 @@ fn targets(flags: MotionFlags) -> [f32; 4] {
     [f(flags.vel), f(flags.ang), f(flags.lat), f(flags.up)]
 }
 
+/// How much each labelled (block, profile) entry counts in the loss.
+#[derive(Debug, Clone, Copy)]
+struct LossWeights {
+    profile: [f32; 4],
+    boundary: f32,
+    /// `boundary_s` in samples.
+    boundary_n: usize,
+}
+
+impl LossWeights {
+    const PLAIN: Self = Self {
+        profile: [1.0; 4],
+        boundary: 1.0,
+        boundary_n: 0,
+    };
+
+    fn of(cfg: &TrainConfig, rate: f64) -> Self {
+        Self {
+            profile: cfg.profile_weight,
+            boundary: cfg.boundary_weight,
+            boundary_n: (cfg.boundary_s.max(0.0) * rate) as usize,
+        }
+    }
+
+    /// Weights of sample `i` of `seq`.
+    fn at(&self, seq: &TrainSeq, i: usize) -> [f32; 4] {
+        let mut w = seq.mask[i].map(|b| if b { 1.0 } else { 0.0 });
+        for (w, p) in w.iter_mut().zip(self.profile) {
+            *w *= p;
+        }
+        if self.boundary != 1.0 && self.boundary_n > 0 {
+            let k = seq.vel_changes.partition_point(|&c| c <= i);
+            let near = |c: usize| c.abs_diff(i) <= self.boundary_n;
+            let close = (k > 0 && near(seq.vel_changes[k - 1]))
+                || seq.vel_changes.get(k).is_some_and(|&c| near(c));
+            if close {
+                w[0] *= self.boundary;
+            }
+        }
+        w
+    }
+}
+
 fn window(
     seq: &TrainSeq,
     start: usize,
     len: usize,
     subsample: usize,
     norm: &Normalisation,
+    weights: &LossWeights,
     aug: Option<(&Augment, &mut StdRng)>,
 ) -> Window {
     let end = (start + len).min(seq.imu.len());
     let mut imu: Vec<ImuSample> = seq.imu[start..end].to_vec();
+    let mut gains = None;
     if let Some((a, rng)) = aug {
+        if a.vibration > 0.0 {
+            let v = a.vibration;
+            let shared = rng.random_range(-v..=v);
+            let mut g = [0.0; 6];
+            for g in &mut g {
+                let own: f64 = StandardNormal.sample(rng);
+                *g = (shared + own * v / 3.0).exp();
+            }
+            gains = Some(g);
+        }
         let sg = rng.random_range(0.0..=a.gyro_noise.max(0.0));
         let sa = rng.random_range(0.0..=a.acc_noise.max(0.0));
         let n3 = |rng: &mut StdRng, s: f64| {
@@ -184,22 +268,38 @@ fn window(
         let axis: Vector3<f64> = n3(rng, 1.0);
         let angle = rng.random_range(0.0..=a.mount_deg.max(0.0)).to_radians();
         let rot = So3::exp(&(axis.normalize() * angle));
+        let mirror = a.mirror && rng.random::<bool>();
         for s in &mut imu {
+            if mirror {
+                s.gyro = Vector3::new(-s.gyro.x, s.gyro.y, -s.gyro.z);
+                s.acc.y = -s.acc.y;
+            }
             s.gyro = rot * s.gyro + bg + n3(rng, sg);
             s.acc = rot * s.acc + ba + n3(rng, sa);
         }
     }
-    let (feats, ends) = sequence_features(&imu, subsample);
+    let (mut feats, ends) = sequence_features(&imu, subsample);
+    if let Some(gain) = gains {
+        for f in &mut feats {
+            scale_spread(f, &gain);
+        }
+    }
     let x = feats.iter().map(|f| norm.apply(f)).collect();
     let y = ends
         .iter()
         .map(|&i| targets(seq.flags[start + i]))
         .collect();
-    let m = ends
-        .iter()
-        .map(|&i| seq.mask[start + i].map(|b| if b { 1.0 } else { 0.0 }))
-        .collect();
+    let m = ends.iter().map(|&i| weights.at(seq, start + i)).collect();
     Window { x, y, m }
+}
+
+/// Scale the within-block spread of the six channels of `f` by `gain` (exact on the
+/// ln(std + floor) features).
+fn scale_spread(f: &mut Features, gain: &[f64; 6]) {
+    for (k, g) in gain.iter().enumerate() {
+        let std = ((f[6 + k] as f64).exp() - STD_FLOOR).max(0.0);
+        f[6 + k] = (g * std + STD_FLOOR).ln() as f32;
+    }
 }
 
 /// Stable masked BCE on logits, averaged over the labelled entries.
@@ -255,10 +355,27 @@ pub struct TrainReport {
 
 /// Mean masked loss over whole validation drives (no dropout, no augmentation).
 pub fn validation_loss(model: &Model, val: &[TrainSeq]) -> Result<f64, ModelError> {
+    weighted_validation_loss(model, val, &LossWeights::PLAIN)
+}
+
+/// [`validation_loss`] with the training's loss weights (what early stopping watches).
+fn weighted_validation_loss(
+    model: &Model,
+    val: &[TrainSeq],
+    weights: &LossWeights,
+) -> Result<f64, ModelError> {
     let cfg = &model.net.cfg;
     let (mut sum, mut n) = (0.0, 0.0);
     for s in val {
-        let w = window(s, 0, s.imu.len(), cfg.subsample, &cfg.normalisation, None);
+        let w = window(
+            s,
+            0,
+            s.imu.len(),
+            cfg.subsample,
+            &cfg.normalisation,
+            weights,
+            None,
+        );
         if w.x.is_empty() {
             continue;
         }
@@ -316,6 +433,7 @@ pub fn train(
         .find(|r| r.is_finite())
         .unwrap_or(100.0);
     let win = ((cfg.window_s * rate) as usize).max(cfg.subsample);
+    let weights = LossWeights::of(cfg, rate);
     let steps = win / cfg.subsample;
     let usable: Vec<&TrainSeq> = data
         .iter()
@@ -354,6 +472,7 @@ pub fn train(
                     win,
                     cfg.subsample,
                     &model.net.cfg.normalisation,
+                    &weights,
                     Some((&cfg.augment, &mut rng)),
                 ));
             }
@@ -381,7 +500,7 @@ pub fn train(
             train_sum += l;
             on_batch(epoch, b, l);
         }
-        let val_loss = validation_loss(&model, val)?;
+        let val_loss = weighted_validation_loss(&model, val, &weights)?;
         let improved = val_loss < best.0;
         if improved {
             best = (val_loss, epoch, snapshot(&model)?);
@@ -441,7 +560,15 @@ pub fn calibrate_thresholds(
     // (score, label) of every labelled validation block, for vel and ang.
     let mut pairs: [Vec<(f32, bool)>; 2] = [Vec::new(), Vec::new()];
     for s in val {
-        let w = window(s, 0, s.imu.len(), cfg.subsample, &cfg.normalisation, None);
+        let w = window(
+            s,
+            0,
+            s.imu.len(),
+            cfg.subsample,
+            &cfg.normalisation,
+            &LossWeights::PLAIN,
+            None,
+        );
         if w.x.is_empty() {
             continue;
         }
@@ -539,6 +666,148 @@ mod tests {
             patience: 10,
             lr: 1e-2,
             ..TrainConfig::default()
+        }
+    }
+
+    /// 10 s at 100 Hz: driving, a stop from 4 s to 7 s, driving; vel labelled only.
+    fn stop_seq() -> TrainSeq {
+        let n = 1000;
+        let imu: Vec<ImuSample> = (0..n)
+            .map(|i| ImuSample {
+                t: i as f64 * 0.01,
+                gyro: Vector3::new(0.01, 0.02, 0.3),
+                acc: Vector3::new(0.5, 1.5, 9.8),
+            })
+            .collect();
+        let flags: Vec<MotionFlags> = (0..n)
+            .map(|i| MotionFlags {
+                vel: (400..700).contains(&i),
+                ..MotionFlags::NONE
+            })
+            .collect();
+        TrainSeq {
+            name: "stop".into(),
+            imu,
+            flags,
+            mask: vec![[true, false, false, false]; n],
+            stop_starts: vec![(400, 700)],
+            vel_changes: vec![400, 700],
+        }
+    }
+
+    #[test]
+    fn loss_weights_emphasise_stop_edges_and_follow_the_mask() {
+        let seq = stop_seq();
+        let cfg = TrainConfig {
+            profile_weight: [3.0, 2.0, 1.0, 1.0],
+            boundary_weight: 4.0,
+            boundary_s: 0.5,
+            ..TrainConfig::default()
+        };
+        let w = LossWeights::of(&cfg, 100.0);
+        // Far from an edge: the profile weight; unlabelled profiles stay 0.
+        assert_eq!(w.at(&seq, 100), [3.0, 0.0, 0.0, 0.0]);
+        assert_eq!(w.at(&seq, 550), [3.0, 0.0, 0.0, 0.0]);
+        // Within 0.5 s (50 samples) either side of the stop's start and end: ×4 on z^VEL.
+        for i in [350, 399, 400, 450, 650, 700, 750] {
+            assert_eq!(w.at(&seq, i), [12.0, 0.0, 0.0, 0.0], "sample {i}");
+        }
+        for i in [349, 451, 649, 751] {
+            assert_eq!(w.at(&seq, i), [3.0, 0.0, 0.0, 0.0], "sample {i}");
+        }
+        // Plain weights are the mask.
+        assert_eq!(LossWeights::PLAIN.at(&seq, 400), [1.0, 0.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn mirroring_turns_a_left_turn_into_a_right_turn() {
+        let seq = stop_seq();
+        let norm = Normalisation::fit(sequence_features(&seq.imu, 10).0.iter());
+        let plain = window(&seq, 0, 200, 10, &norm, &LossWeights::PLAIN, None);
+        let aug = Augment {
+            gyro_noise: 0.0,
+            acc_noise: 0.0,
+            gyro_bias: 0.0,
+            acc_bias: 0.0,
+            mount_deg: 0.0,
+            mirror: true,
+            vibration: 0.0,
+        };
+        let mut rng = StdRng::seed_from_u64(3);
+        let (mut same, mut mirrored) = (0, 0);
+        for _ in 0..40 {
+            let w = window(
+                &seq,
+                0,
+                200,
+                10,
+                &norm,
+                &LossWeights::PLAIN,
+                Some((&aug, &mut rng)),
+            );
+            assert_eq!(w.y, plain.y, "labels are unchanged");
+            let raw = |x: &Features, k: usize| x[k] * norm.std[k] + norm.mean[k];
+            let (f, p) = (&w.x[0], &plain.x[0]);
+            if (raw(f, 2) - raw(p, 2)).abs() < 1e-4 {
+                same += 1;
+                assert!((raw(f, 4) - raw(p, 4)).abs() < 1e-4);
+            } else {
+                mirrored += 1;
+                // ω = (−ωx, ωy, −ωz), a = (ax, −ay, az).
+                assert!((raw(f, 0) + raw(p, 0)).abs() < 1e-4, "ωx");
+                assert!((raw(f, 1) - raw(p, 1)).abs() < 1e-4, "ωy");
+                assert!((raw(f, 2) + raw(p, 2)).abs() < 1e-4, "ωz");
+                assert!((raw(f, 3) - raw(p, 3)).abs() < 1e-4, "ax");
+                assert!((raw(f, 4) + raw(p, 4)).abs() < 1e-4, "ay");
+                assert!((raw(f, 5) - raw(p, 5)).abs() < 1e-4, "az");
+            }
+        }
+        assert!(
+            same > 5 && mirrored > 5,
+            "{same} plain, {mirrored} mirrored"
+        );
+    }
+
+    #[test]
+    fn vibration_gain_equals_scaling_the_samples_about_their_block_mean() {
+        // One block of 10 samples with a spread on every channel.
+        let raw: Vec<ImuSample> = (0..10)
+            .map(|i| {
+                let w = (i as f64 * 1.3).sin();
+                ImuSample {
+                    t: i as f64 * 0.01,
+                    gyro: Vector3::new(0.01 * w, -0.02 * w, 0.005 * w * w),
+                    acc: Vector3::new(0.3 * w, 9.8 + 0.1 * w * w, -0.2 * w),
+                }
+            })
+            .collect();
+        let gain = [2.0, 0.5, 1.5, 0.7, 3.0, 1.0];
+        let (f, _) = sequence_features(&raw, 10);
+        let mut scaled = f[0];
+        scale_spread(&mut scaled, &gain);
+        let n = raw.len() as f64;
+        let mg: Vector3<f64> = raw.iter().map(|s| s.gyro).sum::<Vector3<f64>>() / n;
+        let ma: Vector3<f64> = raw.iter().map(|s| s.acc).sum::<Vector3<f64>>() / n;
+        let shaken: Vec<ImuSample> = raw
+            .iter()
+            .map(|s| {
+                let dg = s.gyro - mg;
+                let da = s.acc - ma;
+                ImuSample {
+                    t: s.t,
+                    gyro: mg + Vector3::new(gain[0] * dg.x, gain[1] * dg.y, gain[2] * dg.z),
+                    acc: ma + Vector3::new(gain[3] * da.x, gain[4] * da.y, gain[5] * da.z),
+                }
+            })
+            .collect();
+        let (want, _) = sequence_features(&shaken, 10);
+        for k in 0..N_FEATURES {
+            assert!(
+                (scaled[k] - want[0][k]).abs() < 1e-4,
+                "feature {k}: {} vs {}",
+                scaled[k],
+                want[0][k]
+            );
         }
     }
 
