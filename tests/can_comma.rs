@@ -3,19 +3,15 @@
 //! left) correlates with the IMU's gyro z. Our candump parser agrees with socketcan's on the
 //! whole log. Skips with a reason when `../shared/data` is absent.
 
+mod shared_data;
+
 use rinsw::can::dbc::Database;
 use rinsw::can::log::{LogReader, Policy};
 use rinsw::dataset;
 use std::path::{Path, PathBuf};
 
 fn dir() -> Option<PathBuf> {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/comma2k19/rav4_highway_60s");
-    if d.join("can.log").is_file() {
-        Some(d)
-    } else {
-        eprintln!("skip: {} is absent", d.display());
-        None
-    }
+    shared_data::dir("comma2k19/rav4_highway_60s", "can.log")
 }
 
 /// (t, value) of one signal on can0.

@@ -3,6 +3,8 @@
 //! compare with the drive within the DBC's quantisation. Also the `encode` / `decode` commands'
 //! files and CSV conventions. Skips with a reason when `../shared/data` is absent.
 
+mod shared_data;
+
 use rinsw::can::codec::{CodecConfig, ImuAssembler, ImuEncoder, Outcome};
 use rinsw::can::dbc::Database;
 use rinsw::can::log::{self, Iface, LogReader, LogRecord, Policy};
@@ -10,13 +12,7 @@ use rinsw::dataset;
 use std::path::{Path, PathBuf};
 
 fn data() -> Option<PathBuf> {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
-    if d.join("kitti/2011_09_26_drive_0009/imu.csv").is_file() {
-        Some(d)
-    } else {
-        eprintln!("skip: {} is absent", d.display());
-        None
-    }
+    shared_data::dir("", "kitti/2011_09_26_drive_0009/imu.csv")
 }
 
 #[test]
