@@ -73,17 +73,34 @@ fn load_all(dirs: &[PathBuf]) -> Result<Vec<Sequence>> {
         .collect()
 }
 
-fn profile_weights(w: &[f32]) -> Result<[f32; 4]> {
-    let w: [f32; 4] = w
-        .try_into()
-        .map_err(|_| anyhow::anyhow!("--profile-weight needs four values, got {}", w.len()))?;
+/// The loss and augmentation arguments, checked before any drive is loaded; returns the
+/// profile weights.
+fn check_args(a: &TrainArgs) -> Result<[f32; 4]> {
+    let w: [f32; 4] = a.profile_weight.as_slice().try_into().map_err(|_| {
+        anyhow::anyhow!(
+            "--profile-weight needs four values, got {}",
+            a.profile_weight.len()
+        )
+    })?;
     if w.iter().any(|x| !x.is_finite() || *x < 0.0) {
         bail!("--profile-weight: weights must be finite and ≥ 0, got {w:?}");
+    }
+    if a.mount_deg
+        .is_some_and(|m| !m.is_finite() || !(0.0..=45.0).contains(&m))
+    {
+        bail!("--mount-deg must be within 0..45 degrees");
+    }
+    if !a.vibration.is_finite() || a.vibration < 0.0 {
+        bail!("--vibration must be finite and ≥ 0, got {}", a.vibration);
+    }
+    if !a.boundary_weight.is_finite() || a.boundary_weight < 0.0 || !a.boundary_s.is_finite() {
+        bail!("--boundary-weight must be finite and ≥ 0 and --boundary-s finite");
     }
     Ok(w)
 }
 
 pub fn train_cmd(a: TrainArgs) -> Result<()> {
+    let profile_weight = check_args(&a)?;
     let mut data = load_all(&a.data)?;
     let mut val = load_all(&a.val)?;
     if val.is_empty() {
@@ -102,17 +119,6 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         val.len(),
         names(&val)
     );
-    if a.mount_deg
-        .is_some_and(|m| !m.is_finite() || !(0.0..=45.0).contains(&m))
-    {
-        bail!("--mount-deg must be within 0..45 degrees");
-    }
-    if !a.vibration.is_finite() || a.vibration < 0.0 {
-        bail!("--vibration must be finite and ≥ 0, got {}", a.vibration);
-    }
-    if !a.boundary_weight.is_finite() || a.boundary_weight < 0.0 || !a.boundary_s.is_finite() {
-        bail!("--boundary-weight must be finite and ≥ 0 and --boundary-s finite");
-    }
     let cfg = TrainConfig {
         seed: a.seed,
         arch: a.arch,
@@ -122,7 +128,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         max_epochs: a.max_epochs,
         batches_per_epoch: a.batches_per_epoch,
         max_minutes: a.minutes,
-        profile_weight: profile_weights(&a.profile_weight)?,
+        profile_weight,
         boundary_weight: a.boundary_weight,
         boundary_s: a.boundary_s,
         ..TrainConfig::default()
