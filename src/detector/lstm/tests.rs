@@ -204,3 +204,54 @@ fn a_long_streaming_run_keeps_no_history() {
     assert!(det.step(&s).0.iter().all(|v| v.is_finite()));
     drop(det);
 }
+
+#[test]
+fn the_live_detector_reads_the_features_training_computes() {
+    // Raw samples through `LstmDetector` (replay, daemon) against `sequence_features` and the
+    // whole-sequence forward (training, validation): both must see the same inputs, or a
+    // model is trained on one signal and run on another.
+    let mut cfg = config(Arch::Shared);
+    cfg.normalisation = Normalisation {
+        mean: vec![0.1; N_FEATURES],
+        std: vec![0.5; N_FEATURES],
+    };
+    let imu: Vec<ImuSample> = (0..200)
+        .map(|k| {
+            let t = k as f64 * 0.01;
+            ImuSample::new(
+                t,
+                nalgebra::Vector3::new(0.02 * (3.0 * t).sin(), 0.01, 0.1 * t),
+                nalgebra::Vector3::new(0.4 + (7.0 * t).sin(), -0.3 * t, 9.8 + 0.2 * (k % 3) as f64),
+            )
+        })
+        .collect();
+    let (feats, ends) = super::super::features::sequence_features(&imu, 5);
+    let flat: Vec<f32> = feats
+        .iter()
+        .flat_map(|f| cfg.normalisation.apply(f))
+        .collect();
+    let model = Model::init(cfg, 4).expect("model");
+    let x = Tensor::from_vec(flat, (1, feats.len(), N_FEATURES), &Device::Cpu).expect("tensor");
+    let batch: Vec<Vec<Vec<f32>>> = model
+        .net
+        .forward(&x, &mut |t| Ok(t.clone()))
+        .expect("forward")
+        .to_vec3()
+        .expect("to_vec3");
+    let mut det = LstmDetector::new(model).expect("detector");
+    let mut block = 0;
+    for (i, s) in imu.iter().enumerate() {
+        let scores = det.step(s);
+        if ends.get(block) == Some(&i) {
+            for (k, (&got, &logit)) in scores.0.iter().zip(&batch[0][block]).enumerate() {
+                let want = sigmoid(logit);
+                assert!(
+                    (got - want).abs() < 1e-5,
+                    "block {block} profile {k}: {got} vs {want}"
+                );
+            }
+            block += 1;
+        }
+    }
+    assert_eq!(block, feats.len());
+}
