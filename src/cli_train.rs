@@ -33,8 +33,18 @@ pub struct TrainArgs {
     /// Training window length, s (paper: 120).
     #[arg(long, default_value_t = 60.0)]
     pub window: f64,
+    /// Shortest random training window, s: random windows start anywhere that leaves this
+    /// much of the drive (and are cut at its end). 0: they fit whole in the drive, so in a
+    /// drive shorter than --window they always start at its first sample.
+    #[arg(long, default_value_t = 0.0)]
+    pub min_window: f64,
     #[arg(long, default_value_t = 60)]
     pub max_epochs: usize,
+    /// The validation loss counts from this epoch on (best weights, learning-rate halving,
+    /// early stopping): a validation set with a handful of stops has lucky early epochs
+    /// (models/README.md). 1 counts every epoch, as before this option existed.
+    #[arg(long, default_value_t = 10)]
+    pub min_epochs: usize,
     #[arg(long, default_value_t = 40)]
     pub batches_per_epoch: usize,
     /// Choose the z_vel / z_ang thresholds on the validation drives for this precision
@@ -90,6 +100,12 @@ fn check_args(a: &TrainArgs) -> Result<[f32; 4]> {
     {
         bail!("--mount-deg must be within 0..45 degrees");
     }
+    if !a.min_window.is_finite() || a.min_window < 0.0 {
+        bail!(
+            "--min-window must be finite and ≥ 0 s, got {}",
+            a.min_window
+        );
+    }
     if !a.vibration.is_finite() || a.vibration < 0.0 {
         bail!("--vibration must be finite and ≥ 0, got {}", a.vibration);
     }
@@ -125,7 +141,9 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         hidden: a.hidden,
         subsample: a.subsample,
         window_s: a.window,
+        min_window_s: a.min_window,
         max_epochs: a.max_epochs,
+        min_epochs: a.min_epochs,
         batches_per_epoch: a.batches_per_epoch,
         max_minutes: a.minutes,
         profile_weight,
@@ -200,6 +218,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         "best_epoch": report.best_epoch,
         "best_val_loss": report.best_val_loss,
         "stopped": report.stopped_because,
+        "epochs": report.epochs,
         "elapsed_s": report.elapsed_s,
         "thresholds": thresholds,
         "validation_precision_recall_vel_ang": val_pr,
@@ -217,4 +236,49 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         a.out.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        a: TrainArgs,
+    }
+
+    fn check(extra: &[&str]) -> Result<[f32; 4]> {
+        let base = ["rinsw", "--data", "d", "--out", "m.safetensors"];
+        let cli = Cli::try_parse_from(base.iter().chain(extra))?;
+        check_args(&cli.a)
+    }
+
+    #[test]
+    fn bad_training_arguments_are_refused_naming_the_flag() {
+        assert_eq!(check(&[]).expect("defaults"), [1.0; 4]);
+        let ok = check(&[
+            "--min-window",
+            "10",
+            "--min-epochs",
+            "12",
+            "--vibration",
+            "0.5",
+        ]);
+        assert!(ok.is_ok(), "{ok:?}");
+        for (args, flag) in [
+            (&["--min-window=-1"][..], "--min-window"),
+            (&["--min-window", "inf"], "--min-window"),
+            (&["--profile-weight", "1,2"], "--profile-weight"),
+            (&["--profile-weight", "1,1,-1,1"], "--profile-weight"),
+            (&["--vibration", "NaN"], "--vibration"),
+            (&["--mount-deg", "60"], "--mount-deg"),
+            (&["--boundary-weight=-2"], "--boundary-weight"),
+            (&["--min-epochs", "x"], "--min-epochs"),
+        ] {
+            let e = check(args).expect_err("refused");
+            assert!(e.to_string().contains(flag), "{args:?}: {e}");
+        }
+    }
 }

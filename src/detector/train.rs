@@ -16,7 +16,9 @@
 //!   KITTI drives its zero-velocity recall was 0.3.
 //! - Adam (AdamW with zero weight decay), learning rate halved when the validation loss has not
 //!   improved for `lr_patience` epochs; early stopping after `patience` epochs without
-//!   improvement, or when `max_minutes` is spent; the best validation weights are kept.
+//!   improvement, or when `max_minutes` is spent; the best validation weights are kept. With
+//!   `min_epochs`, the validation loss only counts from that epoch on: a validation set with a
+//!   handful of stops has lucky epochs, and the best one was epoch 1–7 in 5 of about 12 runs.
 //! - Dropout 0.4 on every LSTM output, from a seeded generator (candle's CPU generator cannot
 //!   be seeded), like the weight initialisation ([`Model::init`]).
 //! - Augmentation, drawn per window, for moving to another IMU or mounting: white noise added
@@ -88,12 +90,18 @@ pub struct TrainConfig {
     pub head_hidden: usize,
     pub subsample: usize,
     pub window_s: f64,
+    /// Shortest random window, s (0: a random window fits in its drive, so in a drive
+    /// shorter than `window_s` it always starts at the first sample; see [`window_start`]).
+    pub min_window_s: f64,
     pub batch: usize,
     pub batches_per_epoch: usize,
     pub max_epochs: usize,
     pub lr: f64,
     pub lr_patience: usize,
     pub patience: usize,
+    /// Epochs before the validation loss counts: no best weights kept, no learning-rate
+    /// halving, no early stop before this epoch (1: from the first).
+    pub min_epochs: usize,
     pub dropout: f32,
     pub max_minutes: f64,
     pub augment: Augment,
@@ -114,12 +122,14 @@ impl Default for TrainConfig {
             head_hidden: 32,
             subsample: 10,
             window_s: 60.0,
+            min_window_s: 0.0,
             batch: 8,
             batches_per_epoch: 40,
             max_epochs: 60,
             lr: 1e-3,
             lr_patience: 3,
             patience: 8,
+            min_epochs: 1,
             dropout: 0.4,
             max_minutes: 25.0,
             augment: Augment::default(),
@@ -231,12 +241,29 @@ impl LossWeights {
     }
 }
 
+/// First sample of a training window of `win` samples. Half the windows start inside a stop
+/// of ≥ 1 s where the drive has one (the paper's rule: the recurrent state starts from a
+/// known-still vehicle), half anywhere: only stop starts teach the network that stops come
+/// first, and it then misses the ones in the middle of a drive. "Anywhere" is uniform over the
+/// starts that leave `min_win` samples (the window is cut at the drive's end), or, with
+/// `min_win` = 0, over those that fit the whole window. The second is the older rule: most
+/// KITTI drives are shorter than a 60 s window, so every such window is the same whole drive
+/// and a mid-drive stop is only ever seen after the same history.
+fn window_start(seq: &TrainSeq, win: usize, min_win: usize, rng: &mut StdRng) -> usize {
+    let n = seq.imu.len();
+    if !seq.stop_starts.is_empty() && rng.random::<bool>() {
+        let (a, e) = seq.stop_starts[rng.random_range(0..seq.stop_starts.len())];
+        return rng.random_range(a..e.max(a + 1));
+    }
+    let room = if min_win == 0 { win } else { min_win.min(win) };
+    rng.random_range(0..n.saturating_sub(room).max(1))
+}
+
 fn window(
     seq: &TrainSeq,
     start: usize,
     len: usize,
-    subsample: usize,
-    norm: &Normalisation,
+    cfg: &ModelConfig,
     weights: &LossWeights,
     aug: Option<(&Augment, &mut StdRng)>,
 ) -> Window {
@@ -278,13 +305,13 @@ fn window(
             s.acc = rot * s.acc + ba + n3(rng, sa);
         }
     }
-    let (mut feats, ends) = sequence_features(&imu, subsample);
+    let (mut feats, ends) = sequence_features(&imu, cfg.subsample);
     if let Some(gain) = gains {
         for f in &mut feats {
             scale_spread(f, &gain);
         }
     }
-    let x = feats.iter().map(|f| norm.apply(f)).collect();
+    let x = feats.iter().map(|f| cfg.normalisation.apply(f)).collect();
     let y = ends
         .iter()
         .map(|&i| targets(seq.flags[start + i]))
@@ -367,15 +394,7 @@ fn weighted_validation_loss(
     let cfg = &model.net.cfg;
     let (mut sum, mut n) = (0.0, 0.0);
     for s in val {
-        let w = window(
-            s,
-            0,
-            s.imu.len(),
-            cfg.subsample,
-            &cfg.normalisation,
-            weights,
-            None,
-        );
+        let w = window(s, 0, s.imu.len(), cfg, weights, None);
         if w.x.is_empty() {
             continue;
         }
@@ -402,6 +421,11 @@ pub fn train(
 ) -> Result<(Model, TrainReport), ModelError> {
     let started = Instant::now();
     let mut rng = StdRng::seed_from_u64(cfg.seed);
+    let rate = data
+        .iter()
+        .filter_map(|s| Some((s.imu.len() as f64 - 1.0) / (s.imu.last()?.t - s.imu.first()?.t)))
+        .find(|r| r.is_finite())
+        .unwrap_or(100.0);
     let all_feats: Vec<Features> = data
         .iter()
         .flat_map(|s| sequence_features(&s.imu, cfg.subsample).0)
@@ -427,13 +451,9 @@ pub fn train(
         },
     )?;
 
-    let rate = data
-        .iter()
-        .filter_map(|s| Some((s.imu.len() as f64 - 1.0) / (s.imu.last()?.t - s.imu.first()?.t)))
-        .find(|r| r.is_finite())
-        .unwrap_or(100.0);
     let win = ((cfg.window_s * rate) as usize).max(cfg.subsample);
     let weights = LossWeights::of(cfg, rate);
+    let min_win = (cfg.min_window_s.max(0.0) * rate) as usize;
     let steps = win / cfg.subsample;
     let usable: Vec<&TrainSeq> = data
         .iter()
@@ -457,21 +477,12 @@ pub fn train(
             let mut ws = Vec::with_capacity(cfg.batch);
             for _ in 0..cfg.batch {
                 let s = usable[rng.random_range(0..usable.len())];
-                // Half the windows start inside a stop (the paper's rule: the recurrent state starts from a
-                // known-still vehicle), half anywhere: only stop starts teach the network that
-                // stops come first, and it then misses the ones in the middle of a drive.
-                let start = if !s.stop_starts.is_empty() && rng.random::<bool>() {
-                    let (a, e) = s.stop_starts[rng.random_range(0..s.stop_starts.len())];
-                    rng.random_range(a..e.max(a + 1))
-                } else {
-                    rng.random_range(0..s.imu.len().saturating_sub(win).max(1))
-                };
+                let start = window_start(s, win, min_win, &mut rng);
                 ws.push(window(
                     s,
                     start,
                     win,
-                    cfg.subsample,
-                    &model.net.cfg.normalisation,
+                    &model.net.cfg,
                     &weights,
                     Some((&cfg.augment, &mut rng)),
                 ));
@@ -501,11 +512,12 @@ pub fn train(
             on_batch(epoch, b, l);
         }
         let val_loss = weighted_validation_loss(&model, val, &weights)?;
-        let improved = val_loss < best.0;
+        let counted = epoch >= cfg.min_epochs;
+        let improved = counted && val_loss < best.0;
         if improved {
             best = (val_loss, epoch, snapshot(&model)?);
             since_best = 0;
-        } else {
+        } else if counted {
             since_best += 1;
             if since_best % cfg.lr_patience.max(1) == 0 {
                 lr *= 0.5;
@@ -534,6 +546,12 @@ pub fn train(
             break;
         }
     }
+    if best.1 == 0 {
+        // No epoch reached `min_epochs` (time budget or `max_epochs`): keep the last weights.
+        if let Some(last) = epochs.last() {
+            best = (last.val_loss, last.epoch, snapshot(&model)?);
+        }
+    }
     restore(&model, &best.2)?;
     let report = TrainReport {
         epochs,
@@ -560,15 +578,7 @@ pub fn calibrate_thresholds(
     // (score, label) of every labelled validation block, for vel and ang.
     let mut pairs: [Vec<(f32, bool)>; 2] = [Vec::new(), Vec::new()];
     for s in val {
-        let w = window(
-            s,
-            0,
-            s.imu.len(),
-            cfg.subsample,
-            &cfg.normalisation,
-            &LossWeights::PLAIN,
-            None,
-        );
+        let w = window(s, 0, s.imu.len(), cfg, &LossWeights::PLAIN, None);
         if w.x.is_empty() {
             continue;
         }
@@ -655,6 +665,18 @@ mod tests {
         TrainSeq::from_sequence(&s)
     }
 
+    fn quiet_train(data: &[TrainSeq], val: &[TrainSeq], cfg: &TrainConfig) -> (Model, TrainReport) {
+        train(
+            data,
+            val,
+            cfg,
+            Thresholds::default(),
+            &mut |_, _, _| {},
+            &mut |_| {},
+        )
+        .expect("train")
+    }
+
     fn small() -> TrainConfig {
         TrainConfig {
             hidden: 8,
@@ -723,7 +745,17 @@ mod tests {
     fn mirroring_turns_a_left_turn_into_a_right_turn() {
         let seq = stop_seq();
         let norm = Normalisation::fit(sequence_features(&seq.imu, 10).0.iter());
-        let plain = window(&seq, 0, 200, 10, &norm, &LossWeights::PLAIN, None);
+        let mc = ModelConfig {
+            arch: Arch::Shared,
+            hidden: 4,
+            layers: 2,
+            head_hidden: 4,
+            subsample: 10,
+            normalisation: norm.clone(),
+            thresholds: Thresholds::default(),
+            trained: serde_json::Value::Null,
+        };
+        let plain = window(&seq, 0, 200, &mc, &LossWeights::PLAIN, None);
         let aug = Augment {
             gyro_noise: 0.0,
             acc_noise: 0.0,
@@ -740,8 +772,7 @@ mod tests {
                 &seq,
                 0,
                 200,
-                10,
-                &norm,
+                &mc,
                 &LossWeights::PLAIN,
                 Some((&aug, &mut rng)),
             );
@@ -865,19 +896,70 @@ mod tests {
             "validation loss {} not below the untrained {untrained}",
             report.best_val_loss
         );
-        let (_, again) = train(
-            &data,
-            &val,
-            &cfg,
-            Thresholds::default(),
-            &mut |_, _, _| {},
-            &mut |_| {},
-        )
-        .expect("train");
+        let (_, again) = quiet_train(&data, &val, &cfg);
         assert_eq!(
             report.best_val_loss, again.best_val_loss,
             "same seed, same result"
         );
         assert!(validation_loss(&model, &val).expect("val") <= untrained);
+    }
+
+    #[test]
+    fn random_windows_vary_their_history_in_a_drive_shorter_than_the_window() {
+        // 300 samples, stop at 100..200, 1000-sample windows.
+        let mut seq = stop_seq();
+        seq.imu.truncate(300);
+        seq.stop_starts = vec![(100, 200)];
+        let mut rng = StdRng::seed_from_u64(5);
+        let starts: Vec<usize> = (0..400)
+            .map(|_| window_start(&seq, 1000, 0, &mut rng))
+            .collect();
+        // Old rule: outside the stops, the window must fit, so it starts at 0.
+        assert!(starts.iter().all(|&s| s == 0 || (100..200).contains(&s)));
+        let starts: Vec<usize> = (0..400)
+            .map(|_| window_start(&seq, 1000, 50, &mut rng))
+            .collect();
+        let in_stop = starts.iter().filter(|s| (100..200).contains(*s)).count();
+        // Half start in the stop, and of the other half 100 of 250 starts fall in it too: 280.
+        assert!((240..320).contains(&in_stop), "{in_stop}");
+        // The others spread over 0..250 (leaving 50 samples), some before the stop with a
+        // different history each time, some after it.
+        assert!(starts.iter().all(|&s| s < 250));
+        let before: std::collections::BTreeSet<usize> =
+            starts.iter().copied().filter(|&s| s < 100).collect();
+        assert!(before.len() > 20, "{before:?}");
+        assert!(starts.iter().any(|&s| s >= 200));
+        // A drive with no stop: all anywhere.
+        seq.stop_starts.clear();
+        assert!((0..50).all(|_| window_start(&seq, 1000, 50, &mut rng) < 250));
+    }
+
+    #[test]
+    fn min_epochs_keeps_no_weights_from_before_it() {
+        let data = vec![sim_seq(1, 60.0)];
+        let val = vec![sim_seq(3, 30.0)];
+        let cfg = TrainConfig {
+            max_epochs: 3,
+            min_epochs: 3,
+            min_window_s: 5.0,
+            ..small()
+        };
+        let (_, report) = quiet_train(&data, &val, &cfg);
+        let reports = &report.epochs;
+        assert_eq!(report.best_epoch, 3);
+        assert_eq!(reports.iter().filter(|r| r.best).count(), 1);
+        assert!(
+            reports.iter().all(|r| r.lr == cfg.lr),
+            "no halving before epoch 3"
+        );
+        // With a budget shorter than min_epochs the last weights are kept, not the initial ones.
+        let cfg = TrainConfig {
+            max_epochs: 2,
+            min_epochs: 5,
+            ..cfg
+        };
+        let (_, report) = quiet_train(&data, &val, &cfg);
+        assert_eq!(report.best_epoch, 2);
+        assert!(report.best_val_loss.is_finite());
     }
 }
