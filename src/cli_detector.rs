@@ -4,7 +4,10 @@ use crate::dataset::labels::LabelConfig;
 use crate::dataset::{self, Sequence};
 use crate::detector::amvd::{default_gammas, grid_search, DEFAULT_WINDOWS};
 use crate::detector::lstm::{LstmDetector, Model};
-use crate::detector::score::{format_table, predict, Confusion, DetectorRow, Profile, Truth};
+use crate::detector::score::{
+    best_precision, fixed3, format_table, score_all, sweep_thresholds, Confusion, DetectorRow,
+    Profile, Truth,
+};
 use anyhow::{Context, Result};
 use clap::Args;
 use serde::Serialize;
@@ -24,7 +27,15 @@ pub struct DetectorEvalArgs {
     /// Print one JSON document on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Also score the LSTM at every threshold from 0.05 to 0.99 (precision / recall per
+    /// profile, and the best precision at a recall of at least 0.5 / 0.7 / 0.8 / 0.9): for
+    /// choosing a vehicle's thresholds and comparing models whose scores sit differently.
+    #[arg(long)]
+    pub sweep: bool,
 }
+
+/// Recalls at which `--sweep` reports the best precision.
+const SWEEP_RECALLS: [f64; 4] = [0.5, 0.7, 0.8, 0.9];
 
 pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
     let model_path = a
@@ -52,17 +63,33 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
         .collect();
 
     let mut lstm = [Confusion::default(); 4];
+    let grid = if a.sweep {
+        sweep_thresholds()
+    } else {
+        Vec::new()
+    };
+    let mut swept = vec![vec![Confusion::default(); grid.len()]; 4];
     for (s, t) in seqs.iter().zip(&truths) {
-        let pred = predict(&mut det, &s.imu, &thresholds);
+        let scores = score_all(&mut det, &s.imu);
+        let pred: Vec<_> = scores.iter().map(|x| thresholds.flags(x)).collect();
         for p in Profile::ALL {
-            let c = t.confusion(&pred, p);
-            let acc = &mut lstm[p.index()];
-            acc.tp += c.tp;
-            acc.fp += c.fp;
-            acc.tn += c.tn;
-            acc.fn_ += c.fn_;
+            lstm[p.index()] += t.confusion(&pred, p);
+            for (acc, c) in swept[p.index()].iter_mut().zip(t.sweep(&scores, p, &grid)) {
+                *acc += c;
+            }
         }
     }
+    // (profile, its sweep) for the profiles the drives can label.
+    let sweeps: Vec<(Profile, Vec<(f32, Confusion)>)> = Profile::ALL
+        .into_iter()
+        .filter(|p| a.sweep && lstm[p.index()].total() > 0)
+        .map(|p| {
+            (
+                p,
+                grid.iter().copied().zip(swept[p.index()].clone()).collect(),
+            )
+        })
+        .collect();
     let pairs: Vec<(&Sequence, &Truth)> = seqs.iter().zip(truths.iter()).collect();
     let mut rows = Vec::new();
     for p in Profile::ALL {
@@ -84,15 +111,37 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
     }
     if a.json {
         #[derive(Serialize)]
+        struct Point {
+            threshold: f32,
+            #[serde(flatten)]
+            row: DetectorRow,
+        }
+        #[derive(Serialize)]
         struct Doc<'a> {
             model: String,
             sequences: Vec<&'a str>,
             detectors: &'a [DetectorRow],
+            #[serde(skip_serializing_if = "Vec::is_empty")]
+            sweep: Vec<Point>,
         }
+        let sweep = sweeps
+            .iter()
+            .flat_map(|(p, pts)| {
+                pts.iter().map(|&(threshold, confusion)| Point {
+                    threshold,
+                    row: DetectorRow {
+                        name: "LSTM".into(),
+                        profile: *p,
+                        confusion,
+                    },
+                })
+            })
+            .collect();
         let doc = Doc {
             model: model_path.display().to_string(),
             sequences: seqs.iter().map(|s| s.name.as_str()).collect(),
             detectors: &rows,
+            sweep,
         };
         println!("{}", serde_json::to_string_pretty(&doc).context("json")?);
     } else {
@@ -106,6 +155,71 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
             model_path.display()
         );
         print!("{}", format_table(&rows));
+        if !sweeps.is_empty() {
+            print!("\n{}", format_sweep(&sweeps));
+        }
     }
     Ok(())
+}
+
+/// The `--sweep` table: one row per threshold, precision / recall per profile, then the best
+/// precision at each of [`SWEEP_RECALLS`] with the threshold that gives it.
+fn format_sweep(sweeps: &[(Profile, Vec<(f32, Confusion)>)]) -> String {
+    let pr = |c: &Confusion| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()));
+    let mut out = String::from("LSTM threshold sweep, precision / recall\nthreshold");
+    for (p, _) in sweeps {
+        out += &format!(" | {:<13}", p.short());
+    }
+    out.push('\n');
+    let n = sweeps.first().map_or(0, |(_, pts)| pts.len());
+    for i in 0..n {
+        out += &format!("{:<9.2}", sweeps[0].1[i].0);
+        for (_, pts) in sweeps {
+            out += &format!(" | {:<13}", pr(&pts[i].1));
+        }
+        out.push('\n');
+    }
+    for r in SWEEP_RECALLS {
+        out += &format!("best precision at recall ≥ {r}:");
+        for (p, pts) in sweeps {
+            match best_precision(pts, r) {
+                Some((th, c)) => out += &format!(" {p} {:.3} (at {th:.2})", c.precision()),
+                None => out += &format!(" {p} -"),
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn c(tp: u64, fp: u64, fn_: u64) -> Confusion {
+        Confusion {
+            tp,
+            fp,
+            tn: 100,
+            fn_,
+        }
+    }
+
+    #[test]
+    fn the_sweep_table_has_a_row_per_threshold_and_the_best_precisions() {
+        // Low threshold: everything found, many false alarms; high: few found, none false.
+        let vel = vec![(0.1, c(10, 10, 0)), (0.5, c(8, 1, 2)), (0.9, c(2, 0, 8))];
+        let ang = vec![(0.1, c(0, 0, 0)), (0.5, c(0, 0, 0)), (0.9, c(0, 0, 0))];
+        let text = format_sweep(&[(Profile::Vel, vel), (Profile::Ang, ang)]);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 2 + 3 + SWEEP_RECALLS.len(), "{text}");
+        assert!(lines[1].contains("vel") && lines[1].contains("ang"));
+        assert!(lines[2].starts_with("0.10") && lines[2].contains("0.500 / 1.000"));
+        assert!(lines[3].contains("0.889 / 0.800"), "{}", lines[3]);
+        assert!(lines[4].contains("1.000 / 0.200") && lines[4].contains("- / -"));
+        // Recall ≥ 0.5 and 0.7 and 0.8: 0.5 is best (0.889); ≥ 0.9: only 0.1 (0.500).
+        assert!(lines[5].contains("vel 0.889 (at 0.50)") && lines[5].contains("ang -"));
+        assert!(lines[7].contains("vel 0.889 (at 0.50)"));
+        assert!(lines[8].contains("vel 0.500 (at 0.10)"), "{}", lines[8]);
+    }
 }

@@ -10,7 +10,7 @@
 //! [`MotionFlags::NONE`] as "unknown"), and a whole sequence is skipped for a profile its truth
 //! cannot label (`Labels::available`: WID has no attitude, hence no z^ANG, z^LAT, z^UP).
 
-use super::{Detector, Thresholds};
+use super::{Detector, Scores, Thresholds};
 use crate::dataset::labels::{ground_truth_labels, labelled, LabelConfig, Labels};
 use crate::dataset::Sequence;
 use crate::nav::imu::{ImuSample, MotionFlags};
@@ -195,10 +195,34 @@ pub fn predict(
     imu: &[ImuSample],
     thresholds: &Thresholds,
 ) -> Vec<MotionFlags> {
-    detector.reset();
-    imu.iter()
-        .map(|s| thresholds.flags(&detector.step(s)))
+    score_all(detector, imu)
+        .iter()
+        .map(|s| thresholds.flags(s))
         .collect()
+}
+
+/// The raw scores `detector` gives over `imu` (reset first), one per sample.
+pub fn score_all(detector: &mut dyn Detector, imu: &[ImuSample]) -> Vec<Scores> {
+    detector.reset();
+    imu.iter().map(|s| detector.step(s)).collect()
+}
+
+/// The decision thresholds of a sweep: 0.05 to 0.95 in steps of 0.05, then 0.98 and 0.99.
+pub fn sweep_thresholds() -> Vec<f32> {
+    (1..=19)
+        .map(|k| k as f32 / 20.0)
+        .chain([0.98, 0.99])
+        .collect()
+}
+
+/// The best precision reached at a recall of at least `min_recall` in a sweep (pairs of
+/// threshold and confusion), with its threshold; `None` when no threshold gets there.
+pub fn best_precision(points: &[(f32, Confusion)], min_recall: f64) -> Option<(f32, Confusion)> {
+    points
+        .iter()
+        .filter(|(_, c)| c.recall() >= min_recall && c.precision().is_finite())
+        .max_by(|a, b| a.1.precision().total_cmp(&b.1.precision()))
+        .copied()
 }
 
 /// The ground truth of one sequence as scoring needs it: the labels and which samples they
@@ -236,6 +260,34 @@ impl Truth {
             return Confusion::default();
         }
         confusion(pred, &self.labels.flags, &self.labelled, profile)
+    }
+
+    /// Confusion of `profile` at each of `thresholds`, from the detector's raw `scores` (one
+    /// per IMU sample): a sample is detected when its score reaches the threshold, as in
+    /// [`Thresholds::flags`]. All zero when the truth cannot label the profile.
+    ///
+    /// # Panics
+    /// When `scores` has not one entry per label.
+    pub fn sweep(&self, scores: &[Scores], profile: Profile, thresholds: &[f32]) -> Vec<Confusion> {
+        assert_eq!(
+            scores.len(),
+            self.labels.flags.len(),
+            "one score per sample"
+        );
+        let mut out = vec![Confusion::default(); thresholds.len()];
+        if !profile.get(self.labels.available) {
+            return out;
+        }
+        let k = profile.index();
+        for (i, (s, t)) in scores.iter().zip(&self.labels.flags).enumerate() {
+            if !self.labelled[i] {
+                continue;
+            }
+            for (c, &th) in out.iter_mut().zip(thresholds) {
+                c.count(s.0[k] >= th, profile.get(*t));
+            }
+        }
+        out
     }
 }
 
@@ -349,7 +401,8 @@ pub fn format_table(rows: &[DetectorRow]) -> String {
 }
 
 /// Three decimals, "-" where undefined.
-fn fixed3(x: f64) -> String {
+/// Three decimals, or "-" where the value is undefined (NaN).
+pub fn fixed3(x: f64) -> String {
     if x.is_finite() {
         format!("{x:.3}")
     } else {
@@ -534,5 +587,73 @@ mod tests {
             .iter()
             .all(|&i| second(lines[i]) == second(lines[0])));
         assert_eq!(format_table(&[]), "");
+    }
+
+    /// Replays fixed scores (for the sweep test).
+    struct Fixed(Vec<f32>, usize);
+
+    impl Detector for Fixed {
+        fn name(&self) -> &str {
+            "fixed"
+        }
+        fn step(&mut self, _s: &ImuSample) -> Scores {
+            let v = self.0[self.1 % self.0.len()];
+            self.1 += 1;
+            Scores([v, 0.0, 0.0, 0.0])
+        }
+        fn reset(&mut self) {
+            self.1 = 0;
+        }
+    }
+
+    #[test]
+    fn a_sweep_agrees_with_thresholding_at_each_point() {
+        let truth_bits = [1u8, 1, 1, 0, 0, 1, 0, 0, 1, 0];
+        let scores = vec![0.99, 0.6, 0.2, 0.7, 0.05, 0.95, 0.3, 0.5, 0.98, 0.0];
+        let mut labels = Labels {
+            flags: flags(&truth_bits),
+            available: MotionFlags {
+                vel: true,
+                ..MotionFlags::NONE
+            },
+        };
+        labels.flags[9] = MotionFlags::NONE;
+        let truth = Truth {
+            labels,
+            labelled: (0..10).map(|i| i != 4).collect(),
+        };
+        let imu: Vec<ImuSample> = (0..10)
+            .map(|k| ImuSample::new(k as f64 * 0.01, Default::default(), Default::default()))
+            .collect();
+        let mut det = Fixed(scores, 0);
+        let raw = score_all(&mut det, &imu);
+        let grid = sweep_thresholds();
+        assert_eq!(grid.len(), 21);
+        let swept = truth.sweep(&raw, Profile::Vel, &grid);
+        for (&th, c) in grid.iter().zip(&swept) {
+            let th4 = Thresholds {
+                vel: th,
+                ..Thresholds::default()
+            };
+            let want = truth.confusion(&predict(&mut det, &imu, &th4), Profile::Vel);
+            assert_eq!(*c, want, "threshold {th}");
+            assert_eq!(c.total(), 9, "sample 4 is not labelled");
+        }
+        // Unavailable profile: all zero.
+        assert!(truth
+            .sweep(&raw, Profile::Ang, &grid)
+            .iter()
+            .all(|c| c.total() == 0));
+        // The grid holds 0.95 exactly (as the literal): the score 0.95 is detected at 0.95.
+        let at95 = grid
+            .iter()
+            .position(|&t| t == 0.95)
+            .expect("0.95 in the grid");
+        assert_eq!((swept[at95].tp, swept[at95].fp), (3, 0));
+        // Recall ≥ 0.8 needs 4 of the 5 positives, so a threshold of 0.6 or below.
+        let points: Vec<(f32, Confusion)> = grid.iter().copied().zip(swept).collect();
+        let (th, c) = best_precision(&points, 0.8).expect("reachable");
+        assert!(th <= 0.6 + 1e-6 && c.recall() >= 0.8, "{th} {c:?}");
+        assert!(best_precision(&points, 1.01).is_none());
     }
 }
