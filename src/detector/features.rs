@@ -87,6 +87,7 @@ pub fn sequence_features(imu: &[ImuSample], subsample: usize) -> (Vec<Features>,
 
 /// Per-feature normalisation (x − mean) / std, stored with the model.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Normalisation {
     pub mean: Vec<f32>,
     pub std: Vec<f32>,

@@ -44,8 +44,10 @@ impl Arch {
     }
 }
 
-/// Everything needed to rebuild the network from its file.
+/// Everything needed to rebuild the network from its file. Unknown fields are refused: a
+/// file written by a version with another input option must not load as if it had none.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ModelConfig {
     pub arch: Arch,
     pub hidden: usize,

@@ -130,6 +130,37 @@ fn init_is_deterministic_from_the_seed() {
     assert_ne!(run(&a), run(&c));
 }
 
+/// Copy the weights of model file `src` to `dst` under the configuration `json`.
+fn with_config(src: &Path, dst: &Path, json: String) {
+    let tensors = candle_core::safetensors::load(src, &Device::Cpu).expect("tensors");
+    let meta: HashMap<String, String> = [(CONFIG_KEY.to_string(), json)].into();
+    let mut sorted: Vec<_> = tensors.iter().collect();
+    sorted.sort_by(|a, b| a.0.cmp(b.0));
+    safetensors::serialize_to_file(
+        sorted.into_iter().map(|(k, t)| (k.as_str(), t)),
+        Some(meta),
+        dst,
+    )
+    .expect("write");
+}
+
+#[test]
+fn a_configuration_field_this_version_does_not_know_is_refused() {
+    // A file from a version whose features have an option this one lacks would otherwise load
+    // and silently compute other inputs than it was trained on.
+    let model = Model::init(config(Arch::Shared), 1).expect("model");
+    let path = tmp("fields.safetensors");
+    model.save(&path).expect("save");
+    let mut json = serde_json::to_value(config(Arch::Shared)).expect("json");
+    json["acc_highpass_steps"] = serde_json::json!(3.0);
+    let newer = tmp("fields-newer.safetensors");
+    with_config(&path, &newer, json.to_string());
+    let err = Model::load(&newer).err().expect("must fail").to_string();
+    assert!(err.contains("unknown field `acc_highpass_steps`"), "{err}");
+    let _ = std::fs::remove_file(&path);
+    let _ = std::fs::remove_file(&newer);
+}
+
 #[test]
 fn a_model_file_with_wrong_shapes_is_refused_with_the_tensor_named() {
     // Weights of a hidden-8 model under a configuration that says hidden 16.
@@ -138,21 +169,8 @@ fn a_model_file_with_wrong_shapes_is_refused_with_the_tensor_named() {
     model.save(&path).expect("save");
     let mut cfg = config(Arch::Shared);
     cfg.hidden = 16;
-    let tensors = candle_core::safetensors::load(&path, &Device::Cpu).expect("tensors");
-    let meta: HashMap<String, String> = [(
-        CONFIG_KEY.to_string(),
-        serde_json::to_string(&cfg).expect("json"),
-    )]
-    .into();
-    let mut sorted: Vec<_> = tensors.iter().collect();
-    sorted.sort_by(|a, b| a.0.cmp(b.0));
     let wrong = tmp("shapes-wrong.safetensors");
-    safetensors::serialize_to_file(
-        sorted.into_iter().map(|(k, t)| (k.as_str(), t)),
-        Some(meta),
-        &wrong,
-    )
-    .expect("write");
+    with_config(&path, &wrong, serde_json::to_string(&cfg).expect("json"));
     let err = Model::load(&wrong).err().expect("must fail").to_string();
     assert!(
         err.contains("tensor 'head0.fc1.weight' has shape [4, 8], the configuration needs [4, 16]"),
