@@ -63,32 +63,31 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
         .collect();
 
     let mut lstm = [Confusion::default(); 4];
+    // Per profile, (threshold, confusion) at each threshold of the sweep (empty without one).
     let grid = if a.sweep {
         sweep_thresholds()
     } else {
         Vec::new()
     };
-    let mut swept = vec![vec![Confusion::default(); grid.len()]; 4];
+    let mut swept: [Vec<(f32, Confusion)>; 4] =
+        std::array::from_fn(|_| grid.iter().map(|&t| (t, Confusion::default())).collect());
     for (s, t) in seqs.iter().zip(&truths) {
         let scores = score_all(&mut det, &s.imu);
         let pred: Vec<_> = scores.iter().map(|x| thresholds.flags(x)).collect();
         for p in Profile::ALL {
             lstm[p.index()] += t.confusion(&pred, p);
-            for (acc, c) in swept[p.index()].iter_mut().zip(t.sweep(&scores, p, &grid)) {
-                *acc += c;
+            if a.sweep {
+                for (acc, c) in swept[p.index()].iter_mut().zip(t.sweep(&scores, p, &grid)) {
+                    acc.1 += c;
+                }
             }
         }
     }
-    // (profile, its sweep) for the profiles the drives can label.
+    // The sweeps of the profiles the drives can label.
     let sweeps: Vec<(Profile, Vec<(f32, Confusion)>)> = Profile::ALL
         .into_iter()
-        .filter(|p| a.sweep && lstm[p.index()].total() > 0)
-        .map(|p| {
-            (
-                p,
-                grid.iter().copied().zip(swept[p.index()].clone()).collect(),
-            )
-        })
+        .zip(swept)
+        .filter(|(p, pts)| !pts.is_empty() && lstm[p.index()].total() > 0)
         .collect();
     let pairs: Vec<(&Sequence, &Truth)> = seqs.iter().zip(truths.iter()).collect();
     let mut rows = Vec::new();
