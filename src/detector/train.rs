@@ -421,11 +421,6 @@ pub fn train(
 ) -> Result<(Model, TrainReport), ModelError> {
     let started = Instant::now();
     let mut rng = StdRng::seed_from_u64(cfg.seed);
-    let rate = data
-        .iter()
-        .filter_map(|s| Some((s.imu.len() as f64 - 1.0) / (s.imu.last()?.t - s.imu.first()?.t)))
-        .find(|r| r.is_finite())
-        .unwrap_or(100.0);
     let all_feats: Vec<Features> = data
         .iter()
         .flat_map(|s| sequence_features(&s.imu, cfg.subsample).0)
@@ -451,6 +446,11 @@ pub fn train(
         },
     )?;
 
+    let rate = data
+        .iter()
+        .filter_map(|s| Some((s.imu.len() as f64 - 1.0) / (s.imu.last()?.t - s.imu.first()?.t)))
+        .find(|r| r.is_finite())
+        .unwrap_or(100.0);
     let win = ((cfg.window_s * rate) as usize).max(cfg.subsample);
     let weights = LossWeights::of(cfg, rate);
     let min_win = (cfg.min_window_s.max(0.0) * rate) as usize;
