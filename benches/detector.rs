@@ -11,7 +11,7 @@
 
 use criterion::Criterion;
 use nalgebra::Vector3;
-use rinsw::detector::features::{Normalisation, N_FEATURES};
+use rinsw::detector::features::{Normalisation, BASE_FEATURES};
 use rinsw::detector::lstm::{Arch, LstmDetector, Model, ModelConfig};
 use rinsw::detector::{Detector, Thresholds};
 use rinsw::nav::imu::ImuSample;
@@ -24,9 +24,10 @@ fn config(arch: Arch, hidden: usize, head_hidden: usize, subsample: usize) -> Mo
         layers: 2,
         head_hidden,
         subsample,
+        spread_blocks: 0,
         normalisation: Normalisation {
-            mean: vec![0.0; N_FEATURES],
-            std: vec![1.0; N_FEATURES],
+            mean: vec![0.0; BASE_FEATURES],
+            std: vec![1.0; BASE_FEATURES],
         },
         thresholds: Thresholds::default(),
         trained: serde_json::Value::Null,

@@ -30,6 +30,11 @@ pub struct TrainArgs {
     /// IMU samples per recurrent step.
     #[arg(long, default_value_t = 10)]
     pub subsample: usize,
+    /// Also feed the network the spread of each channel over the last N blocks (N ×
+    /// --subsample samples, 5 = 0.5 s at 100 Hz; 0 = the 0.1 s block features only, as
+    /// models trained before this option). See models/README.md for what it measured.
+    #[arg(long, default_value_t = 5)]
+    pub spread_blocks: usize,
     /// Training window length, s (paper: 120).
     #[arg(long, default_value_t = 60.0)]
     pub window: f64,
@@ -106,6 +111,13 @@ fn check_args(a: &TrainArgs) -> Result<[f32; 4]> {
             a.min_window
         );
     }
+    if a.spread_blocks > crate::detector::features::MAX_SPREAD_BLOCKS {
+        bail!(
+            "--spread-blocks must be at most {} (one minute of 0.1 s blocks), got {}",
+            crate::detector::features::MAX_SPREAD_BLOCKS,
+            a.spread_blocks
+        );
+    }
     if !a.vibration.is_finite() || a.vibration < 0.0 {
         bail!("--vibration must be finite and ≥ 0, got {}", a.vibration);
     }
@@ -140,6 +152,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         arch: a.arch,
         hidden: a.hidden,
         subsample: a.subsample,
+        spread_blocks: a.spread_blocks,
         window_s: a.window,
         min_window_s: a.min_window,
         max_epochs: a.max_epochs,
@@ -265,6 +278,8 @@ mod tests {
             "12",
             "--vibration",
             "0.5",
+            "--spread-blocks",
+            "600",
         ]);
         assert!(ok.is_ok(), "{ok:?}");
         for (args, flag) in [
@@ -276,6 +291,8 @@ mod tests {
             (&["--mount-deg", "60"], "--mount-deg"),
             (&["--boundary-weight=-2"], "--boundary-weight"),
             (&["--min-epochs", "x"], "--min-epochs"),
+            (&["--spread-blocks", "601"], "--spread-blocks"),
+            (&["--spread-blocks=-1"], "--spread-blocks"),
         ] {
             let e = check(args).expect_err("refused");
             assert!(e.to_string().contains(flag), "{args:?}: {e}");

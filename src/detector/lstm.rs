@@ -14,7 +14,9 @@
 //! `__metadata__` entry `rinsw.config`: architecture, sizes, subsampling, the input
 //! normalisation, the thresholds and how the model was trained.
 
-use super::features::{BlockAccumulator, Features, Normalisation, N_FEATURES};
+use super::features::{
+    feature_count, BlockAccumulator, Features, Normalisation, MAX_SPREAD_BLOCKS,
+};
 use super::{Detector, Scores, Thresholds};
 use crate::nav::imu::ImuSample;
 use candle_core::{DType, Device, Tensor};
@@ -56,11 +58,26 @@ pub struct ModelConfig {
     pub head_hidden: usize,
     /// IMU samples per recurrent step.
     pub subsample: usize,
+    /// Blocks of the trailing spread input (0 = none: the base features only). Absent from
+    /// files written before it existed, and not written when 0, so those files stay as they are.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub spread_blocks: usize,
     pub normalisation: Normalisation,
     pub thresholds: Thresholds,
     /// Free-form provenance (command, data, seed, scores), written by `rinsw train`.
     #[serde(default)]
     pub trained: serde_json::Value,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+impl ModelConfig {
+    /// Number of input features of the network.
+    pub fn features(&self) -> usize {
+        feature_count(self.spread_blocks)
+    }
 }
 
 const CONFIG_KEY: &str = "rinsw.config";
@@ -100,7 +117,7 @@ impl LstmNet {
         for s in 0..cfg.arch.stacks() {
             let mut layers = Vec::with_capacity(cfg.layers);
             for l in 0..cfg.layers {
-                let input = if l == 0 { N_FEATURES } else { cfg.hidden };
+                let input = if l == 0 { cfg.features() } else { cfg.hidden };
                 let lc = LSTMConfig {
                     layer_idx: l,
                     ..LSTMConfig::default()
@@ -135,7 +152,7 @@ impl LstmNet {
     }
 
     /// Logits of the four profiles for a batch of normalised feature sequences
-    /// `x: [batch, steps, N_FEATURES]` → `[batch, steps, 4]`. `dropout` (training only) is
+    /// `x: [batch, steps, features]` → `[batch, steps, 4]`. `dropout` (training only) is
     /// applied to the output of every LSTM layer.
     pub fn forward(
         &self,
@@ -174,7 +191,8 @@ impl LstmNet {
 
     /// One streaming step on one normalised feature vector; returns the four logits.
     pub fn step(&self, f: &Features, state: &mut NetState) -> candle_core::Result<[f32; 4]> {
-        let x = Tensor::from_slice(f, (1, N_FEATURES), &self.device)?;
+        let n = self.cfg.features();
+        let x = Tensor::from_slice(&f[..n], (1, n), &self.device)?;
         let mut outs = Vec::with_capacity(self.stacks.len());
         for (stack, st) in self.stacks.iter().zip(state.0.iter_mut()) {
             let mut h = x.clone();
@@ -291,12 +309,23 @@ impl Model {
             })?;
         let cfg: ModelConfig = serde_json::from_str(cfg_json)
             .map_err(|e| corrupt(format!("bad '{CONFIG_KEY}': {e}")))?;
-        if cfg.normalisation.mean.len() != N_FEATURES || cfg.normalisation.std.len() != N_FEATURES {
+        if cfg.spread_blocks > MAX_SPREAD_BLOCKS {
             return Err(ModelError::Shape {
                 path: p,
                 msg: format!(
-                    "normalisation has {} features, expected {N_FEATURES}",
-                    cfg.normalisation.mean.len()
+                    "spread_blocks {} is beyond the supported {MAX_SPREAD_BLOCKS}",
+                    cfg.spread_blocks
+                ),
+            });
+        }
+        let want = cfg.features();
+        if cfg.normalisation.mean.len() != want || cfg.normalisation.std.len() != want {
+            return Err(ModelError::Shape {
+                path: p,
+                msg: format!(
+                    "normalisation has {} means and {} deviations, the configuration needs {want}",
+                    cfg.normalisation.mean.len(),
+                    cfg.normalisation.std.len()
                 ),
             });
         }
@@ -352,7 +381,7 @@ pub struct LstmDetector {
 impl LstmDetector {
     pub fn new(model: Model) -> Result<Self, ModelError> {
         let net = stream::StreamNet::from_model(&model)?;
-        let block = BlockAccumulator::new(model.net.cfg.subsample);
+        let block = BlockAccumulator::new(model.net.cfg.subsample, model.net.cfg.spread_blocks);
         Ok(Self {
             cfg: model.net.cfg,
             net,

@@ -27,7 +27,10 @@
 //!   U(0, `mount_deg`) about a random axis applied to ω and a; optionally a left-right
 //!   mirror of half the windows (`mirror`) and a random gain on the vibration (`vibration`).
 
-use super::features::{sequence_features, Features, Normalisation, N_FEATURES, STD_FLOOR};
+use super::features::{
+    feature_count, sequence_features, Features, Normalisation, BASE_FEATURES, MAX_FEATURES,
+    STD_FLOOR,
+};
 use super::lstm::{lock_vars, Arch, Model, ModelConfig, ModelError};
 use super::Thresholds;
 use crate::dataset::labels::{ground_truth_labels, labelled, long_stops, LabelConfig};
@@ -89,6 +92,8 @@ pub struct TrainConfig {
     pub hidden: usize,
     pub head_hidden: usize,
     pub subsample: usize,
+    /// Blocks of the trailing-spread input (0 = none; see [`super::features`]).
+    pub spread_blocks: usize,
     pub window_s: f64,
     /// Shortest random window, s (0: a random window fits in its drive, so in a drive
     /// shorter than `window_s` it always starts at the first sample; see [`window_start`]).
@@ -121,6 +126,7 @@ impl Default for TrainConfig {
             hidden: 64,
             head_hidden: 32,
             subsample: 10,
+            spread_blocks: 0,
             window_s: 60.0,
             min_window_s: 0.0,
             batch: 8,
@@ -305,7 +311,7 @@ fn window(
             s.acc = rot * s.acc + ba + n3(rng, sa);
         }
     }
-    let (mut feats, ends) = sequence_features(&imu, cfg.subsample);
+    let (mut feats, ends) = sequence_features(&imu, cfg.subsample, cfg.spread_blocks);
     if let Some(gain) = gains {
         for f in &mut feats {
             scale_spread(f, &gain);
@@ -321,11 +327,15 @@ fn window(
 }
 
 /// Scale the within-block spread of the six channels of `f` by `gain` (exact on the
-/// ln(std + floor) features).
+/// ln(std + floor) features of one block). The trailing spread, when present, is scaled the
+/// same way; there it is an approximation, as that spread also holds the changes of the block
+/// means, which the gain does not touch.
 fn scale_spread(f: &mut Features, gain: &[f64; 6]) {
-    for (k, g) in gain.iter().enumerate() {
-        let std = ((f[6 + k] as f64).exp() - STD_FLOOR).max(0.0);
-        f[6 + k] = (g * std + STD_FLOOR).ln() as f32;
+    for off in [6, BASE_FEATURES] {
+        for (k, g) in gain.iter().enumerate() {
+            let std = ((f[off + k] as f64).exp() - STD_FLOOR).max(0.0);
+            f[off + k] = (g * std + STD_FLOOR).ln() as f32;
+        }
     }
 }
 
@@ -339,21 +349,23 @@ pub fn masked_bce(logits: &Tensor, y: &Tensor, m: &Tensor) -> candle_core::Resul
     (per * m)?.sum_all()? / n as f64
 }
 
-fn stack(ws: &[Window], len: usize) -> candle_core::Result<(Tensor, Tensor, Tensor)> {
+/// Windows as tensors `[batch, len, nf]` (the first `nf` features), `[batch, len, 4]` twice.
+fn stack(ws: &[Window], len: usize, nf: usize) -> candle_core::Result<(Tensor, Tensor, Tensor)> {
     let b = ws.len();
-    let mut x = vec![0f32; b * len * N_FEATURES];
+    let nf = nf.min(MAX_FEATURES);
+    let mut x = vec![0f32; b * len * nf];
     let mut y = vec![0f32; b * len * 4];
     let mut m = vec![0f32; b * len * 4];
     for (i, w) in ws.iter().enumerate() {
         for t in 0..w.x.len().min(len) {
-            x[(i * len + t) * N_FEATURES..(i * len + t + 1) * N_FEATURES].copy_from_slice(&w.x[t]);
+            x[(i * len + t) * nf..(i * len + t + 1) * nf].copy_from_slice(&w.x[t][..nf]);
             y[(i * len + t) * 4..(i * len + t + 1) * 4].copy_from_slice(&w.y[t]);
             m[(i * len + t) * 4..(i * len + t + 1) * 4].copy_from_slice(&w.m[t]);
         }
     }
     let d = Device::Cpu;
     Ok((
-        Tensor::from_vec(x, (b, len, N_FEATURES), &d)?,
+        Tensor::from_vec(x, (b, len, nf), &d)?,
         Tensor::from_vec(y, (b, len, 4), &d)?,
         Tensor::from_vec(m, (b, len, 4), &d)?,
     ))
@@ -399,7 +411,7 @@ fn weighted_validation_loss(
             continue;
         }
         let steps = w.x.len();
-        let (x, y, m) = stack(&[w], steps)?;
+        let (x, y, m) = stack(&[w], steps, cfg.features())?;
         let logits = model.net.forward(&x, &mut |t| Ok(t.clone()))?;
         let count = m.sum_all()?.to_scalar::<f32>()? as f64;
         if count > 0.0 {
@@ -423,15 +435,16 @@ pub fn train(
     let mut rng = StdRng::seed_from_u64(cfg.seed);
     let all_feats: Vec<Features> = data
         .iter()
-        .flat_map(|s| sequence_features(&s.imu, cfg.subsample).0)
+        .flat_map(|s| sequence_features(&s.imu, cfg.subsample, cfg.spread_blocks).0)
         .collect();
-    let normalisation = Normalisation::fit(all_feats.iter());
+    let normalisation = Normalisation::fit(all_feats.iter(), feature_count(cfg.spread_blocks));
     let mcfg = ModelConfig {
         arch: cfg.arch,
         hidden: cfg.hidden,
         layers: 2,
         head_hidden: cfg.head_hidden,
         subsample: cfg.subsample,
+        spread_blocks: cfg.spread_blocks,
         normalisation,
         thresholds,
         trained: serde_json::Value::Null,
@@ -487,7 +500,7 @@ pub fn train(
                     Some((&cfg.augment, &mut rng)),
                 ));
             }
-            let (x, y, m) = stack(&ws, steps)?;
+            let (x, y, m) = stack(&ws, steps, model.net.cfg.features())?;
             let mut drop = |t: &Tensor| -> candle_core::Result<Tensor> {
                 if dropout_p <= 0.0 {
                     return Ok(t.clone());
@@ -583,7 +596,7 @@ pub fn calibrate_thresholds(
             continue;
         }
         let steps = w.x.len();
-        let (x, _, _) = stack(std::slice::from_ref(&w), steps)?;
+        let (x, _, _) = stack(std::slice::from_ref(&w), steps, cfg.features())?;
         let logits: Vec<Vec<Vec<f32>>> =
             model.net.forward(&x, &mut |t| Ok(t.clone()))?.to_vec3()?;
         for (t, l) in logits[0].iter().enumerate() {
@@ -744,13 +757,14 @@ mod tests {
     #[test]
     fn mirroring_turns_a_left_turn_into_a_right_turn() {
         let seq = stop_seq();
-        let norm = Normalisation::fit(sequence_features(&seq.imu, 10).0.iter());
+        let norm = Normalisation::fit(sequence_features(&seq.imu, 10, 0).0.iter(), BASE_FEATURES);
         let mc = ModelConfig {
             arch: Arch::Shared,
             hidden: 4,
             layers: 2,
             head_hidden: 4,
             subsample: 10,
+            spread_blocks: 0,
             normalisation: norm.clone(),
             thresholds: Thresholds::default(),
             trained: serde_json::Value::Null,
@@ -813,7 +827,7 @@ mod tests {
             })
             .collect();
         let gain = [2.0, 0.5, 1.5, 0.7, 3.0, 1.0];
-        let (f, _) = sequence_features(&raw, 10);
+        let (f, _) = sequence_features(&raw, 10, 0);
         let mut scaled = f[0];
         scale_spread(&mut scaled, &gain);
         let n = raw.len() as f64;
@@ -831,8 +845,8 @@ mod tests {
                 }
             })
             .collect();
-        let (want, _) = sequence_features(&shaken, 10);
-        for k in 0..N_FEATURES {
+        let (want, _) = sequence_features(&shaken, 10, 0);
+        for k in 0..BASE_FEATURES {
             assert!(
                 (scaled[k] - want[0][k]).abs() < 1e-4,
                 "feature {k}: {} vs {}",
@@ -861,13 +875,22 @@ mod tests {
 
     #[test]
     fn a_short_training_run_lowers_the_loss_and_is_deterministic() {
+        for spread in [0, 5] {
+            short_training_run_lowers_the_loss(spread);
+        }
+    }
+
+    fn short_training_run_lowers_the_loss(spread: usize) {
         let data = vec![sim_seq(1, 120.0), sim_seq(2, 120.0)];
         let val = vec![sim_seq(3, 60.0)];
-        let cfg = small();
+        let cfg = TrainConfig {
+            spread_blocks: spread,
+            ..small()
+        };
         let untrained = {
             let all: Vec<Features> = data
                 .iter()
-                .flat_map(|s| sequence_features(&s.imu, cfg.subsample).0)
+                .flat_map(|s| sequence_features(&s.imu, cfg.subsample, spread).0)
                 .collect();
             let mc = ModelConfig {
                 arch: cfg.arch,
@@ -875,7 +898,8 @@ mod tests {
                 layers: 2,
                 head_hidden: cfg.head_hidden,
                 subsample: cfg.subsample,
-                normalisation: Normalisation::fit(all.iter()),
+                spread_blocks: spread,
+                normalisation: Normalisation::fit(all.iter(), feature_count(spread)),
                 thresholds: Thresholds::default(),
                 trained: serde_json::Value::Null,
             };
@@ -891,9 +915,10 @@ mod tests {
             &mut |_| {},
         )
         .expect("train");
+        assert_eq!(model.net.cfg.features(), feature_count(spread));
         assert!(
             report.best_val_loss < untrained,
-            "validation loss {} not below the untrained {untrained}",
+            "spread {spread}: validation loss {} not below the untrained {untrained}",
             report.best_val_loss
         );
         let (_, again) = quiet_train(&data, &val, &cfg);

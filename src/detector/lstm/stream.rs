@@ -12,7 +12,7 @@
 //! well-kept crate runs a PyTorch-layout LSTM on nalgebra.
 
 use super::{lock_vars, Model, ModelError};
-use crate::detector::features::{Features, N_FEATURES};
+use crate::detector::features::Features;
 use nalgebra::{DMatrix, DVector};
 
 struct Layer {
@@ -94,7 +94,7 @@ impl StreamNet {
         for s in 0..cfg.arch.stacks() {
             let mut layers = Vec::with_capacity(cfg.layers);
             for l in 0..cfg.layers {
-                let input = if l == 0 { N_FEATURES } else { h };
+                let input = if l == 0 { cfg.features() } else { h };
                 let p = format!("lstm{s}");
                 layers.push(Layer {
                     w_ih: matrix(&format!("{p}.weight_ih_l{l}"), 4 * h, input)?,
@@ -123,7 +123,7 @@ impl StreamNet {
         Ok(Self {
             stacks,
             heads,
-            x: DVector::zeros(N_FEATURES),
+            x: DVector::zeros(cfg.features()),
         })
     }
 
@@ -137,7 +137,8 @@ impl StreamNet {
 
     /// One recurrent step on one normalised feature vector; the four logits.
     pub fn step(&mut self, f: &Features) -> [f32; 4] {
-        self.x.copy_from_slice(f);
+        let n = self.x.len();
+        self.x.copy_from_slice(&f[..n]);
         for stack in &mut self.stacks {
             for l in 0..stack.len() {
                 let (before, rest) = stack.split_at_mut(l);

@@ -1,17 +1,25 @@
 //! Streaming equals batch; save/load round trip; bad model files give clear errors.
 
 use super::*;
+use crate::detector::features::{feature_count, MAX_FEATURES};
 
 fn config(arch: Arch) -> ModelConfig {
+    with_spread(arch, 0)
+}
+
+/// A small model reading the trailing spread over `spread_blocks` blocks (0: base features).
+fn with_spread(arch: Arch, spread_blocks: usize) -> ModelConfig {
+    let n = feature_count(spread_blocks);
     ModelConfig {
         arch,
         hidden: 8,
         layers: 2,
         head_hidden: 4,
         subsample: 5,
+        spread_blocks,
         normalisation: Normalisation {
-            mean: vec![0.0; N_FEATURES],
-            std: vec![1.0; N_FEATURES],
+            mean: vec![0.0; n],
+            std: vec![1.0; n],
         },
         thresholds: Thresholds::default(),
         trained: serde_json::Value::Null,
@@ -21,7 +29,7 @@ fn config(arch: Arch) -> ModelConfig {
 fn features(n: usize) -> Vec<Features> {
     (0..n)
         .map(|i| {
-            let mut f = [0f32; N_FEATURES];
+            let mut f = [0f32; MAX_FEATURES];
             for (k, v) in f.iter_mut().enumerate() {
                 *v = ((i * 7 + k * 3) as f32 * 0.37).sin();
             }
@@ -34,13 +42,20 @@ fn tmp(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("rinsw-lstm-{}-{name}", std::process::id()))
 }
 
+/// Feature rows as a `[1, rows, nf]` tensor.
+fn as_tensor(feats: &[Features], nf: usize) -> Tensor {
+    let flat: Vec<f32> = feats.iter().flat_map(|f| f[..nf].to_vec()).collect();
+    Tensor::from_vec(flat, (1, feats.len(), nf), &Device::Cpu).expect("tensor")
+}
+
 #[test]
 fn streaming_step_equals_whole_sequence_forward() {
-    for arch in [Arch::Shared, Arch::PerProfile] {
-        let model = Model::init(config(arch), 3).expect("model");
+    for (arch, spread) in [(Arch::Shared, 0), (Arch::PerProfile, 0), (Arch::Shared, 3)] {
+        let cfg = with_spread(arch, spread);
+        let nf = cfg.features();
+        let model = Model::init(cfg, 3).expect("model");
         let feats = features(40);
-        let flat: Vec<f32> = feats.iter().flatten().copied().collect();
-        let x = Tensor::from_vec(flat, (1, feats.len(), N_FEATURES), &Device::Cpu).expect("tensor");
+        let x = as_tensor(&feats, nf);
         let batch = model
             .net
             .forward(&x, &mut |t| Ok(t.clone()))
@@ -52,7 +67,7 @@ fn streaming_step_equals_whole_sequence_forward() {
             for k in 0..4 {
                 assert!(
                     (l[k] - batch[0][i][k]).abs() < 1e-5,
-                    "{arch:?} step {i} profile {k}: {} vs {}",
+                    "{arch:?}/{spread} step {i} profile {k}: {} vs {}",
                     l[k],
                     batch[0][i][k]
                 );
@@ -63,8 +78,12 @@ fn streaming_step_equals_whole_sequence_forward() {
 
 #[test]
 fn hand_written_stream_step_equals_candle_step() {
-    for arch in [Arch::Shared, Arch::PerProfile] {
-        let model = Model::init(config(arch), 5).expect("model");
+    for (arch, spread) in [
+        (Arch::Shared, 0),
+        (Arch::PerProfile, 0),
+        (Arch::PerProfile, 2),
+    ] {
+        let model = Model::init(with_spread(arch, spread), 5).expect("model");
         let mut fast = stream::StreamNet::from_model(&model).expect("stream net");
         let mut state = model.net.zero_state().expect("state");
         for (i, f) in features(60).iter().enumerate() {
@@ -73,7 +92,7 @@ fn hand_written_stream_step_equals_candle_step() {
             for k in 0..4 {
                 assert!(
                     (a[k] - b[k]).abs() < 1e-5,
-                    "{arch:?} step {i} profile {k}: candle {} vs nalgebra {}",
+                    "{arch:?}/{spread} step {i} profile {k}: candle {} vs nalgebra {}",
                     a[k],
                     b[k]
                 );
@@ -96,22 +115,34 @@ fn hand_written_stream_step_equals_candle_step() {
 
 #[test]
 fn save_load_round_trip_gives_the_same_scores() {
-    let model = Model::init(config(Arch::Shared), 11).expect("model");
-    let path = tmp("roundtrip.safetensors");
-    model.save(&path).expect("save");
-    let back = Model::load(&path).expect("load");
-    assert_eq!(back.net.cfg, model.net.cfg);
-    let (mut s1, mut s2) = (
-        model.net.zero_state().expect("s"),
-        back.net.zero_state().expect("s"),
-    );
-    for f in features(10) {
-        assert_eq!(
-            model.net.step(&f, &mut s1).expect("step"),
-            back.net.step(&f, &mut s2).expect("step")
+    for spread in [0, 5] {
+        let model = Model::init(with_spread(Arch::Shared, spread), 11).expect("model");
+        let path = tmp(&format!("roundtrip{spread}.safetensors"));
+        model.save(&path).expect("save");
+        let back = Model::load(&path).expect("load");
+        assert_eq!(back.net.cfg, model.net.cfg);
+        let (mut s1, mut s2) = (
+            model.net.zero_state().expect("s"),
+            back.net.zero_state().expect("s"),
         );
+        for f in features(10) {
+            assert_eq!(
+                model.net.step(&f, &mut s1).expect("step"),
+                back.net.step(&f, &mut s2).expect("step")
+            );
+        }
+        let _ = std::fs::remove_file(&path);
     }
-    let _ = std::fs::remove_file(&path);
+}
+
+#[test]
+fn the_spread_option_is_not_written_when_off() {
+    // Files from before the option existed carry no such field and must keep reading as
+    // "off"; a model trained without it must write the same configuration as they do.
+    let off = serde_json::to_value(config(Arch::Shared)).expect("json");
+    assert!(off.get("spread_blocks").is_none(), "{off}");
+    let on = serde_json::to_value(with_spread(Arch::Shared, 5)).expect("json");
+    assert_eq!(on["spread_blocks"], 5);
 }
 
 #[test]
@@ -144,40 +175,66 @@ fn with_config(src: &Path, dst: &Path, json: String) {
     .expect("write");
 }
 
+/// Save a model built from `saved`, rewrite its configuration as `json`, and load it: the error.
+fn load_error(saved: ModelConfig, name: &str, json: serde_json::Value) -> String {
+    let model = Model::init(saved, 1).expect("model");
+    let path = tmp(&format!("{name}.safetensors"));
+    model.save(&path).expect("save");
+    let wrong = tmp(&format!("{name}-wrong.safetensors"));
+    with_config(&path, &wrong, json.to_string());
+    let err = Model::load(&wrong).err().expect("must fail").to_string();
+    let _ = std::fs::remove_file(&path);
+    let _ = std::fs::remove_file(&wrong);
+    err
+}
+
+fn json_of(cfg: &ModelConfig) -> serde_json::Value {
+    serde_json::to_value(cfg).expect("json")
+}
+
 #[test]
 fn a_configuration_field_this_version_does_not_know_is_refused() {
     // A file from a version whose features have an option this one lacks would otherwise load
     // and silently compute other inputs than it was trained on.
-    let model = Model::init(config(Arch::Shared), 1).expect("model");
-    let path = tmp("fields.safetensors");
-    model.save(&path).expect("save");
-    let mut json = serde_json::to_value(config(Arch::Shared)).expect("json");
+    let mut json = json_of(&config(Arch::Shared));
     json["acc_highpass_steps"] = serde_json::json!(3.0);
-    let newer = tmp("fields-newer.safetensors");
-    with_config(&path, &newer, json.to_string());
-    let err = Model::load(&newer).err().expect("must fail").to_string();
+    let err = load_error(config(Arch::Shared), "fields", json);
     assert!(err.contains("unknown field `acc_highpass_steps`"), "{err}");
-    let _ = std::fs::remove_file(&path);
-    let _ = std::fs::remove_file(&newer);
 }
 
 #[test]
 fn a_model_file_with_wrong_shapes_is_refused_with_the_tensor_named() {
     // Weights of a hidden-8 model under a configuration that says hidden 16.
-    let model = Model::init(config(Arch::Shared), 1).expect("model");
-    let path = tmp("shapes.safetensors");
-    model.save(&path).expect("save");
     let mut cfg = config(Arch::Shared);
     cfg.hidden = 16;
-    let wrong = tmp("shapes-wrong.safetensors");
-    with_config(&path, &wrong, serde_json::to_string(&cfg).expect("json"));
-    let err = Model::load(&wrong).err().expect("must fail").to_string();
+    let err = load_error(config(Arch::Shared), "shapes", json_of(&cfg));
     assert!(
         err.contains("tensor 'head0.fc1.weight' has shape [4, 8], the configuration needs [4, 16]"),
         "{err}"
     );
-    let _ = std::fs::remove_file(&path);
-    let _ = std::fs::remove_file(&wrong);
+}
+
+#[test]
+fn an_absurd_spread_span_is_refused_not_allocated() {
+    let mut json = json_of(&config(Arch::Shared));
+    json["spread_blocks"] = serde_json::json!(usize::MAX);
+    let err = load_error(config(Arch::Shared), "span", json);
+    assert!(err.contains("beyond the supported 600"), "{err}");
+}
+
+#[test]
+fn a_normalisation_of_the_wrong_length_is_refused() {
+    // Weights of a spread model under a configuration that lost the option: its 18
+    // normalisation entries no longer match the 12 inputs the configuration implies.
+    let mut json = json_of(&with_spread(Arch::Shared, 3));
+    json.as_object_mut()
+        .expect("object")
+        .remove("spread_blocks");
+    let err = load_error(with_spread(Arch::Shared, 3), "norm", json);
+    assert!(
+        err.contains("normalisation has 18 means and 18 deviations, the configuration needs 12"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -228,10 +285,17 @@ fn the_live_detector_reads_the_features_training_computes() {
     // Raw samples through `LstmDetector` (replay, daemon) against `sequence_features` and the
     // whole-sequence forward (training, validation): both must see the same inputs, or a
     // model is trained on one signal and run on another.
-    let mut cfg = config(Arch::Shared);
+    for spread in [0, 4] {
+        live_detector_matches_training_features(spread);
+    }
+}
+
+fn live_detector_matches_training_features(spread: usize) {
+    let mut cfg = with_spread(Arch::Shared, spread);
+    let nf = cfg.features();
     cfg.normalisation = Normalisation {
-        mean: vec![0.1; N_FEATURES],
-        std: vec![0.5; N_FEATURES],
+        mean: (0..nf).map(|k| 0.1 * k as f32).collect(),
+        std: (0..nf).map(|k| 0.5 + 0.05 * k as f32).collect(),
     };
     let imu: Vec<ImuSample> = (0..200)
         .map(|k| {
@@ -243,13 +307,10 @@ fn the_live_detector_reads_the_features_training_computes() {
             )
         })
         .collect();
-    let (feats, ends) = super::super::features::sequence_features(&imu, 5);
-    let flat: Vec<f32> = feats
-        .iter()
-        .flat_map(|f| cfg.normalisation.apply(f))
-        .collect();
+    let (feats, ends) = super::super::features::sequence_features(&imu, 5, spread);
+    let normed: Vec<Features> = feats.iter().map(|f| cfg.normalisation.apply(f)).collect();
     let model = Model::init(cfg, 4).expect("model");
-    let x = Tensor::from_vec(flat, (1, feats.len(), N_FEATURES), &Device::Cpu).expect("tensor");
+    let x = as_tensor(&normed, nf);
     let batch: Vec<Vec<Vec<f32>>> = model
         .net
         .forward(&x, &mut |t| Ok(t.clone()))
@@ -265,7 +326,7 @@ fn the_live_detector_reads_the_features_training_computes() {
                 let want = sigmoid(logit);
                 assert!(
                     (got - want).abs() < 1e-5,
-                    "block {block} profile {k}: {got} vs {want}"
+                    "spread {spread} block {block} profile {k}: {got} vs {want}"
                 );
             }
             block += 1;
