@@ -7,32 +7,38 @@ mod shared_data;
 
 use rinsw::dataset::{self, labels::LabelConfig};
 use rinsw::detector::lstm::{LstmDetector, Model};
-use rinsw::detector::score::{predict, Profile, Truth};
-use rinsw::detector::Thresholds;
+use rinsw::detector::score::{predict, Confusion, Profile, Truth};
+use rinsw::detector::{Detector, Thresholds};
 use std::path::{Path, PathBuf};
 
 fn data() -> Option<PathBuf> {
     shared_data::dir("", "wid/trial09/imu.csv")
 }
 
-/// Zero-velocity precision and recall of `model` on `drive` with z^VEL threshold `vel`.
-fn zero_velocity(model: &str, drive: &Path, vel: f32) -> (f64, f64) {
+/// Zero-velocity precision and recall of `model` over `drives` (pooled) with z^VEL threshold
+/// `vel`.
+fn zero_velocity(model: &str, drives: &[PathBuf], vel: f32) -> (f64, f64) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("models")
         .join(model);
     let model = Model::load(&path).unwrap_or_else(|e| panic!("{e}"));
     let mut det = LstmDetector::new(model).unwrap_or_else(|e| panic!("{e}"));
-    let seq = dataset::load(drive).unwrap_or_else(|e| panic!("{e}"));
-    let truth = Truth::of(&seq, &LabelConfig::for_sequence(&seq));
     let th = Thresholds {
         vel,
         ..Thresholds::default()
     };
-    let c = truth.confusion(&predict(&mut det, &seq.imu, &th), Profile::Vel);
+    let mut c = Confusion::default();
+    for drive in drives {
+        let seq = dataset::load(drive).unwrap_or_else(|e| panic!("{e}"));
+        let truth = Truth::of(&seq, &LabelConfig::for_sequence(&seq));
+        det.reset();
+        let one = truth.confusion(&predict(&mut det, &seq.imu, &th), Profile::Vel);
+        println!("{} on {}: {one:?}", path.display(), drive.display());
+        c += one;
+    }
     println!(
-        "{} on {}: {c:?} precision {:.3} recall {:.3}",
+        "{} pooled: precision {:.3} recall {:.3}",
         path.display(),
-        drive.display(),
         c.precision(),
         c.recall()
     );
@@ -43,18 +49,27 @@ fn zero_velocity(model: &str, drive: &Path, vel: f32) -> (f64, f64) {
 fn the_wid_model_finds_the_stops_of_a_held_out_wid_trial() {
     let Some(d) = data() else { return };
     // Measured 0.814 / 0.874 (ideal AMVD, tuned on this very trial: 0.742 / 0.834).
-    let (p, r) = zero_velocity("wid-xsens-dot.safetensors", &d.join("wid/trial09"), 0.5);
+    let (p, r) = zero_velocity("wid-xsens-dot.safetensors", &[d.join("wid/trial09")], 0.5);
     assert!(p >= 0.78 && r >= 0.84, "precision {p:.3}, recall {r:.3}");
 }
 
 #[test]
-fn the_default_model_finds_a_held_out_kitti_stop() {
+fn the_default_model_finds_the_held_out_kitti_stops() {
     let Some(d) = data() else { return };
-    // Drive 0051 stops for 13.7 s mid-drive.
-    let (p, r) = zero_velocity(
-        "rinsw-default.safetensors",
-        &d.join("kitti/2011_09_26_drive_0051"),
-        0.95,
-    );
-    assert!(p >= 0.9 && r >= 0.5, "precision {p:.3}, recall {r:.3}");
+    // The 7 held-out KITTI drives with stops, at the stored 0.95: measured 0.969 / 0.542
+    // (ideal AMVD, tuned on these drives: 0.948 / 0.805; the previous default 0.919 / 0.505).
+    let drives: Vec<PathBuf> = [
+        "2011_09_26_drive_0009",
+        "2011_09_26_drive_0051",
+        "2011_09_26_drive_0084",
+        "2011_09_26_drive_0101",
+        "2011_09_30_drive_0018",
+        "2011_09_30_drive_0034",
+        "2011_10_03_drive_0047",
+    ]
+    .iter()
+    .map(|n| d.join("kitti").join(n))
+    .collect();
+    let (p, r) = zero_velocity("rinsw-default.safetensors", &drives, 0.95);
+    assert!(p >= 0.95 && r >= 0.5, "precision {p:.3}, recall {r:.3}");
 }
