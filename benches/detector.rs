@@ -3,31 +3,43 @@
 //! (`detector::lstm::stream`); RAYON_NUM_THREADS=1 is still set so that nothing of candle's
 //! thread pool runs beside it.
 //!
-//! - default: the shipped architecture (shared trunk, 2×64, subsample 10) — timed per IMU
-//!   sample (nine of ten only accumulate the block) and per recurrent step;
+//! - default: the shipped architecture (shared trunk, 2×64, subsample 10, 0.5 s trailing
+//!   spread) — timed per IMU sample (nine of ten only accumulate the block) and per recurrent
+//!   step;
 //! - paper-size: four LSTMs × 2 layers × 250 hidden, one recurrent step per sample (100 Hz).
 //!
 //! Weights are random: the cost does not depend on their values.
 
 use criterion::Criterion;
 use nalgebra::Vector3;
-use rinsw::detector::features::{Normalisation, BASE_FEATURES};
+use rinsw::detector::features::{feature_count, Normalisation};
 use rinsw::detector::lstm::{Arch, LstmDetector, Model, ModelConfig};
 use rinsw::detector::{Detector, Thresholds};
 use rinsw::nav::imu::ImuSample;
 use std::hint::black_box;
 
-fn config(arch: Arch, hidden: usize, head_hidden: usize, subsample: usize) -> ModelConfig {
+/// The shipped default reads the 0.5 s trailing spread (5 blocks); the others the block
+/// features only.
+const DEFAULT_SPREAD: usize = 5;
+
+fn config(
+    arch: Arch,
+    hidden: usize,
+    head_hidden: usize,
+    subsample: usize,
+    spread_blocks: usize,
+) -> ModelConfig {
+    let n = feature_count(spread_blocks);
     ModelConfig {
         arch,
         hidden,
         layers: 2,
         head_hidden,
         subsample,
-        spread_blocks: 0,
+        spread_blocks,
         normalisation: Normalisation {
-            mean: vec![0.0; BASE_FEATURES],
-            std: vec![1.0; BASE_FEATURES],
+            mean: vec![0.0; n],
+            std: vec![1.0; n],
         },
         thresholds: Thresholds::default(),
         trained: serde_json::Value::Null,
@@ -49,28 +61,28 @@ fn bench(c: &mut Criterion) {
     };
     let mut k = 0u64;
 
-    let mut d = detector(config(Arch::Shared, 64, 32, 10));
+    let mut d = detector(config(Arch::Shared, 64, 32, 10, DEFAULT_SPREAD));
     c.bench_function("detector/default (shared 2x64, /10) per IMU sample", |b| {
         b.iter(|| {
             k += 1;
             d.step(black_box(&sample(k)))
         })
     });
-    let mut d = detector(config(Arch::Shared, 64, 32, 1));
+    let mut d = detector(config(Arch::Shared, 64, 32, 1, DEFAULT_SPREAD));
     c.bench_function("detector/default (shared 2x64) per recurrent step", |b| {
         b.iter(|| {
             k += 1;
             d.step(black_box(&sample(k)))
         })
     });
-    let mut d = detector(config(Arch::PerProfile, 64, 32, 1));
+    let mut d = detector(config(Arch::PerProfile, 64, 32, 1, 0));
     c.bench_function("detector/per-profile 4x(2x64) per recurrent step", |b| {
         b.iter(|| {
             k += 1;
             d.step(black_box(&sample(k)))
         })
     });
-    let mut d = detector(config(Arch::PerProfile, 250, 250, 1));
+    let mut d = detector(config(Arch::PerProfile, 250, 250, 1, 0));
     c.bench_function("detector/paper-size 4x(2x250) per sample (100 Hz)", |b| {
         b.iter(|| {
             k += 1;
