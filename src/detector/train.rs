@@ -92,7 +92,8 @@ pub struct TrainConfig {
     pub hidden: usize,
     pub head_hidden: usize,
     pub subsample: usize,
-    /// Blocks of the trailing-spread input (0 = none; see [`super::features`]).
+    /// Blocks of the trailing-spread input (0 = none; see [`super::features`]). `rinsw train`
+    /// defaults to 5, the shipped model's; 0 here keeps library callers on the older input.
     pub spread_blocks: usize,
     pub window_s: f64,
     /// Shortest random window, s (0: a random window fits in its drive, so in a drive
