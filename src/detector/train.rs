@@ -315,7 +315,7 @@ fn window(
     let (mut feats, ends) = sequence_features(&imu, cfg.subsample, cfg.spread_blocks);
     if let Some(gain) = gains {
         for f in &mut feats {
-            scale_spread(f, &gain);
+            scale_spread(f, &gain, cfg.features());
         }
     }
     let x = feats.iter().map(|f| cfg.normalisation.apply(f)).collect();
@@ -327,12 +327,12 @@ fn window(
     Window { x, y, m }
 }
 
-/// Scale the within-block spread of the six channels of `f` by `gain` (exact on the
-/// ln(std + floor) features of one block). The trailing spread, when present, is scaled the
-/// same way; there it is an approximation, as that spread also holds the changes of the block
-/// means, which the gain does not touch.
-fn scale_spread(f: &mut Features, gain: &[f64; 6]) {
-    for off in [6, BASE_FEATURES] {
+/// Scale the within-block spread of the six channels of `f` (its first `count` features) by
+/// `gain` (exact on the ln(std + floor) features of one block). The trailing spread, when
+/// present, is scaled the same way; there it is an approximation, as that spread also holds
+/// the changes of the block means, which the gain does not touch.
+fn scale_spread(f: &mut Features, gain: &[f64; 6], count: usize) {
+    for off in [6, BASE_FEATURES].into_iter().filter(|&o| o + 6 <= count) {
         for (k, g) in gain.iter().enumerate() {
             let std = ((f[off + k] as f64).exp() - STD_FLOOR).max(0.0);
             f[off + k] = (g * std + STD_FLOOR).ln() as f32;
@@ -830,7 +830,7 @@ mod tests {
         let gain = [2.0, 0.5, 1.5, 0.7, 3.0, 1.0];
         let (f, _) = sequence_features(&raw, 10, 0);
         let mut scaled = f[0];
-        scale_spread(&mut scaled, &gain);
+        scale_spread(&mut scaled, &gain, BASE_FEATURES);
         let n = raw.len() as f64;
         let mg: Vector3<f64> = raw.iter().map(|s| s.gyro).sum::<Vector3<f64>>() / n;
         let ma: Vector3<f64> = raw.iter().map(|s| s.acc).sum::<Vector3<f64>>() / n;
