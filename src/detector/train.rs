@@ -423,6 +423,25 @@ fn weighted_validation_loss(
     Ok(if n > 0.0 { sum / n } else { f64::NAN })
 }
 
+/// The configuration of the network `cfg` trains, its input normalisation fitted on `data`.
+fn model_config(data: &[TrainSeq], cfg: &TrainConfig, thresholds: Thresholds) -> ModelConfig {
+    let all_feats: Vec<Features> = data
+        .iter()
+        .flat_map(|s| sequence_features(&s.imu, cfg.subsample, cfg.spread_blocks).0)
+        .collect();
+    ModelConfig {
+        arch: cfg.arch,
+        hidden: cfg.hidden,
+        layers: 2,
+        head_hidden: cfg.head_hidden,
+        subsample: cfg.subsample,
+        spread_blocks: cfg.spread_blocks,
+        normalisation: Normalisation::fit(all_feats.iter(), feature_count(cfg.spread_blocks)),
+        thresholds,
+        trained: serde_json::Value::Null,
+    }
+}
+
 /// Train a detector. `on_batch(epoch, batch, loss)` and `on_epoch(report)` report progress.
 pub fn train(
     data: &[TrainSeq],
@@ -434,23 +453,7 @@ pub fn train(
 ) -> Result<(Model, TrainReport), ModelError> {
     let started = Instant::now();
     let mut rng = StdRng::seed_from_u64(cfg.seed);
-    let all_feats: Vec<Features> = data
-        .iter()
-        .flat_map(|s| sequence_features(&s.imu, cfg.subsample, cfg.spread_blocks).0)
-        .collect();
-    let normalisation = Normalisation::fit(all_feats.iter(), feature_count(cfg.spread_blocks));
-    let mcfg = ModelConfig {
-        arch: cfg.arch,
-        hidden: cfg.hidden,
-        layers: 2,
-        head_hidden: cfg.head_hidden,
-        subsample: cfg.subsample,
-        spread_blocks: cfg.spread_blocks,
-        normalisation,
-        thresholds,
-        trained: serde_json::Value::Null,
-    };
-    let model = Model::init(mcfg, cfg.seed)?;
+    let model = Model::init(model_config(data, cfg, thresholds), cfg.seed)?;
     let mut opt = AdamW::new(
         model.vars.all_vars(),
         ParamsAdamW {
@@ -889,21 +892,7 @@ mod tests {
             ..small()
         };
         let untrained = {
-            let all: Vec<Features> = data
-                .iter()
-                .flat_map(|s| sequence_features(&s.imu, cfg.subsample, spread).0)
-                .collect();
-            let mc = ModelConfig {
-                arch: cfg.arch,
-                hidden: cfg.hidden,
-                layers: 2,
-                head_hidden: cfg.head_hidden,
-                subsample: cfg.subsample,
-                spread_blocks: spread,
-                normalisation: Normalisation::fit(all.iter(), feature_count(spread)),
-                thresholds: Thresholds::default(),
-                trained: serde_json::Value::Null,
-            };
+            let mc = model_config(&data, &cfg, Thresholds::default());
             validation_loss(&Model::init(mc, cfg.seed).expect("init"), &val).expect("val")
         };
         let mut losses = Vec::new();
