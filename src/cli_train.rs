@@ -76,6 +76,10 @@ pub struct TrainArgs {
     /// Mirror half the training windows left-right (augmentation).
     #[arg(long)]
     pub mirror: bool,
+    /// Play half the training windows backwards, turned 180° about z, so that stops at a
+    /// drive's start also teach the braking into a stop (augmentation).
+    #[arg(long)]
+    pub reverse: bool,
     /// Vibration-gain augmentation: bound v of ln g, the within-block spread scaled by g
     /// (0 = off; 0.7 ≈ a factor 2 either way).
     #[arg(long, default_value_t = 0.0)]
@@ -173,6 +177,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
             acc_bias: d.acc_bias * a.augment,
             mount_deg: a.mount_deg.unwrap_or(d.mount_deg * a.augment),
             mirror: a.mirror,
+            reverse: a.reverse,
             vibration: a.vibration,
         },
         ..cfg

@@ -58,6 +58,16 @@ pub struct Augment {
     /// turns the other way; ω = (−ωx, ωy, −ωz), a = (ax, −ay, az). Labels are unchanged.
     #[serde(default)]
     pub mirror: bool,
+    /// Play half the windows backwards, the IMU turned by 180° about its z axis: a drive that
+    /// starts from a stop becomes one that brakes into a stop after minutes of driving, still
+    /// driving forwards. Time reversal alone gives ω(t) → −ω(−t) and a(t) → a(−t) (a car
+    /// reversing); the turn makes it forward again: ω = (ωx, ωy, −ωz), a = (−ax, −ay, az),
+    /// samples and labels in reverse order. Zero velocity, zero angular velocity, zero lateral
+    /// and zero vertical velocity all stay true where they were. Most training stops are at a
+    /// drive's start, where the recurrent state is fresh; the held-out stops the detector
+    /// misses are mid-drive ones.
+    #[serde(default)]
+    pub reverse: bool,
     /// Vibration gain: each window's within-block spread is scaled by g, ln g ~ U(−v, v)
     /// shared by the six channels plus N(0, (v/3)²) per channel. A car idles (and rides) with
     /// a vibration that depends on the engine speed, the load and how the IMU is mounted:
@@ -79,6 +89,7 @@ impl Default for Augment {
             acc_bias: 0.05,
             mount_deg: 3.0,
             mirror: false,
+            reverse: false,
             vibration: 0.0,
         }
     }
@@ -277,6 +288,7 @@ fn window(
     let end = (start + len).min(seq.imu.len());
     let mut imu: Vec<ImuSample> = seq.imu[start..end].to_vec();
     let mut gains = None;
+    let mut reversed = false;
     if let Some((a, rng)) = aug {
         if a.vibration > 0.0 {
             let v = a.vibration;
@@ -303,6 +315,11 @@ fn window(
         let angle = rng.random_range(0.0..=a.mount_deg.max(0.0)).to_radians();
         let rot = So3::exp(&(axis.normalize() * angle));
         let mirror = a.mirror && rng.random::<bool>();
+        // Drawn only when enabled, so runs without it keep their random stream.
+        reversed = a.reverse && rng.random::<bool>();
+        if reversed {
+            reverse_in_time(&mut imu);
+        }
         for s in &mut imu {
             if mirror {
                 s.gyro = Vector3::new(-s.gyro.x, s.gyro.y, -s.gyro.z);
@@ -313,6 +330,9 @@ fn window(
         }
     }
     let (mut feats, ends) = sequence_features(&imu, cfg.subsample, cfg.spread_blocks);
+    // The drive's sample behind window sample i.
+    let n = imu.len();
+    let source = |i: usize| start + if reversed { n - 1 - i } else { i };
     if let Some(gain) = gains {
         for f in &mut feats {
             scale_spread(f, &gain, cfg.features());
@@ -321,10 +341,27 @@ fn window(
     let x = feats.iter().map(|f| cfg.normalisation.apply(f)).collect();
     let y = ends
         .iter()
-        .map(|&i| targets(seq.flags[start + i]))
+        .map(|&i| targets(seq.flags[source(i)]))
         .collect();
-    let m = ends.iter().map(|&i| weights.at(seq, start + i)).collect();
+    let m = ends.iter().map(|&i| weights.at(seq, source(i))).collect();
     Window { x, y, m }
+}
+
+/// Play `imu` backwards as a forward-driving vehicle ([`Augment::reverse`]): the last sample
+/// first, times mirrored within the same span (still increasing), ω = (ωx, ωy, −ωz),
+/// a = (−ax, −ay, az).
+fn reverse_in_time(imu: &mut [ImuSample]) {
+    let (Some(first), Some(last)) = (imu.first(), imu.last()) else {
+        return;
+    };
+    let span = first.t + last.t;
+    imu.reverse();
+    for s in imu {
+        s.t = span - s.t;
+        s.gyro.z = -s.gyro.z;
+        s.acc.x = -s.acc.x;
+        s.acc.y = -s.acc.y;
+    }
 }
 
 /// Scale the within-block spread of the six channels of `f` (its first `count` features) by
@@ -758,30 +795,45 @@ mod tests {
         assert_eq!(LossWeights::PLAIN.at(&seq, 400), [1.0, 0.0, 0.0, 0.0]);
     }
 
-    #[test]
-    fn mirroring_turns_a_left_turn_into_a_right_turn() {
-        let seq = stop_seq();
-        let norm = Normalisation::fit(sequence_features(&seq.imu, 10, 0).0.iter(), BASE_FEATURES);
-        let mc = ModelConfig {
+    /// A tiny model's configuration, normalised on `seq`'s block features.
+    fn tiny_config(seq: &TrainSeq) -> ModelConfig {
+        ModelConfig {
             arch: Arch::Shared,
             hidden: 4,
             layers: 2,
             head_hidden: 4,
             subsample: 10,
             spread_blocks: 0,
-            normalisation: norm.clone(),
+            normalisation: Normalisation::fit(
+                sequence_features(&seq.imu, 10, 0).0.iter(),
+                BASE_FEATURES,
+            ),
             thresholds: Thresholds::default(),
             trained: serde_json::Value::Null,
-        };
-        let plain = window(&seq, 0, 200, &mc, &LossWeights::PLAIN, None);
-        let aug = Augment {
+        }
+    }
+
+    /// No noise, bias or mounting rotation: only the augmentations a test switches on.
+    fn exact_only() -> Augment {
+        Augment {
             gyro_noise: 0.0,
             acc_noise: 0.0,
             gyro_bias: 0.0,
             acc_bias: 0.0,
             mount_deg: 0.0,
+            ..Augment::default()
+        }
+    }
+
+    #[test]
+    fn mirroring_turns_a_left_turn_into_a_right_turn() {
+        let seq = stop_seq();
+        let mc = tiny_config(&seq);
+        let norm = mc.normalisation.clone();
+        let plain = window(&seq, 0, 200, &mc, &LossWeights::PLAIN, None);
+        let aug = Augment {
             mirror: true,
-            vibration: 0.0,
+            ..exact_only()
         };
         let mut rng = StdRng::seed_from_u64(3);
         let (mut same, mut mirrored) = (0, 0);
@@ -814,6 +866,87 @@ mod tests {
         assert!(
             same > 5 && mirrored > 5,
             "{same} plain, {mirrored} mirrored"
+        );
+    }
+
+    #[test]
+    fn time_reversal_plays_the_samples_backwards_turned_round() {
+        let mut imu: Vec<ImuSample> = [1.0, 2.0, 4.0]
+            .iter()
+            .map(|&t| ImuSample {
+                t,
+                gyro: Vector3::new(t, 2.0 * t, 3.0 * t),
+                acc: Vector3::new(-t, -2.0 * t, 9.8 + t),
+            })
+            .collect();
+        reverse_in_time(&mut imu);
+        let t: Vec<f64> = imu.iter().map(|s| s.t).collect();
+        assert_eq!(t, [1.0, 3.0, 4.0], "same span, still increasing");
+        // The first sample is the old last one (t = 4): ω = (ωx, ωy, −ωz), a = (−ax, −ay, az).
+        assert_eq!(imu[0].gyro, Vector3::new(4.0, 8.0, -12.0));
+        assert_eq!(imu[0].acc, Vector3::new(4.0, 8.0, 13.8));
+        assert_eq!(imu[2].gyro, Vector3::new(1.0, 2.0, -3.0));
+        reverse_in_time(&mut []);
+    }
+
+    #[test]
+    fn a_reversed_window_brakes_into_the_stop_it_started_from() {
+        // A drive whose rates and forces change with time, stopped for samples 400..700.
+        let mut seq = stop_seq();
+        for (i, s) in seq.imu.iter_mut().enumerate() {
+            let x = i as f64 / 100.0;
+            s.gyro = Vector3::new(0.01 * x, -0.02 * x, 0.1 + 0.05 * x * x);
+            s.acc = Vector3::new(0.3 * x, 1.0 - 0.1 * x, 9.8 + 0.01 * x);
+        }
+        let mc = tiny_config(&seq);
+        let norm = mc.normalisation.clone();
+        // Samples 300..900: 60 blocks, the stop in blocks 10..40.
+        let plain = window(&seq, 300, 600, &mc, &LossWeights::PLAIN, None);
+        let stopped =
+            |y: &[[f32; 4]]| -> Vec<usize> { (0..y.len()).filter(|&j| y[j][0] == 1.0).collect() };
+        assert_eq!(stopped(&plain.y), (10..40).collect::<Vec<_>>());
+        let aug = Augment {
+            reverse: true,
+            ..exact_only()
+        };
+        let mut rng = StdRng::seed_from_u64(5);
+        let raw = |x: &Features, k: usize| x[k] * norm.std[k] + norm.mean[k];
+        let (mut same, mut reversed) = (0, 0);
+        for _ in 0..40 {
+            let w = window(
+                &seq,
+                300,
+                600,
+                &mc,
+                &LossWeights::PLAIN,
+                Some((&aug, &mut rng)),
+            );
+            assert_eq!(w.x.len(), 60);
+            if w.y == plain.y {
+                same += 1;
+                continue;
+            }
+            reversed += 1;
+            // Block j now holds the samples of block 59 − j; the stop is in blocks 20..50,
+            // after 20 s of driving.
+            assert_eq!(stopped(&w.y), (20..50).collect::<Vec<_>>());
+            for j in 0..60 {
+                let (f, p) = (&w.x[j], &plain.x[59 - j]);
+                for (k, sign) in [1.0, 1.0, -1.0, -1.0, -1.0, 1.0].into_iter().enumerate() {
+                    let (got, want) = (raw(f, k), sign * raw(p, k));
+                    assert!(
+                        (got - want).abs() < 1e-3,
+                        "block {j} mean {k}: {got} vs {want}"
+                    );
+                    // The spread of a block does not depend on the order or the sign.
+                    let (got, want) = (raw(f, 6 + k), raw(p, 6 + k));
+                    assert!((got - want).abs() < 1e-3, "block {j} spread {k}");
+                }
+            }
+        }
+        assert!(
+            same > 5 && reversed > 5,
+            "{same} plain, {reversed} reversed"
         );
     }
 
