@@ -6,14 +6,16 @@
 //! - default: the shipped architecture (shared trunk, 2×64, subsample 10, 0.5 s trailing
 //!   spread) — timed per IMU sample (nine of ten only accumulate the block) and per recurrent
 //!   step;
-//! - paper-size: four LSTMs × 2 layers × 250 hidden, one recurrent step per sample (100 Hz).
+//! - paper-size: four LSTMs × 2 layers × 250 hidden, one recurrent step per sample (100 Hz),
+//!   with f32 weights (12 MB: bound by memory bandwidth here) and with bf16 weights (6 MB,
+//!   `--weights bf16`).
 //!
 //! Weights are random: the cost does not depend on their values.
 
 use criterion::Criterion;
 use nalgebra::Vector3;
 use rinsw::detector::features::{feature_count, Normalisation};
-use rinsw::detector::lstm::{Arch, LstmDetector, Model, ModelConfig};
+use rinsw::detector::lstm::{Arch, LstmDetector, Model, ModelConfig, StreamWeights};
 use rinsw::detector::{Detector, Thresholds};
 use rinsw::nav::imu::ImuSample;
 use std::hint::black_box;
@@ -89,6 +91,17 @@ fn bench(c: &mut Criterion) {
             d.step(black_box(&sample(k)))
         })
     });
+    let model = Model::init(config(Arch::PerProfile, 250, 250, 1, 0), 1).expect("model");
+    let mut d = LstmDetector::with_weights(model, StreamWeights::Bf16).expect("detector");
+    c.bench_function(
+        "detector/paper-size 4x(2x250) bf16 weights per sample (100 Hz)",
+        |b| {
+            b.iter(|| {
+                k += 1;
+                d.step(black_box(&sample(k)))
+            })
+        },
+    );
 }
 
 fn main() {

@@ -2,6 +2,7 @@
 
 use crate::dataset::{self, Sequence};
 use crate::detector::amvd::ClassicalConfig;
+use crate::detector::lstm::StreamWeights;
 use crate::detector::Thresholds;
 use crate::eval::{self, Metrics};
 use crate::pipeline::{NavOutput, PipelineConfig, Status};
@@ -63,6 +64,10 @@ pub struct RunOptions {
     /// Decision thresholds vel,ang,lat,up (default: the model's, else 0.95,0.95,0.5,0.5).
     #[arg(long, value_parser = parse_thresholds)]
     pub thresholds: Option<Thresholds>,
+    /// Storage of the LSTM's streaming weights: f32, or bf16 (half the memory traffic; each
+    /// weight rounded to 8 significant bits).
+    #[arg(long, value_enum, default_value_t = StreamWeights::F32)]
+    pub weights: StreamWeights,
     /// AMVD window, samples (`--detector amvd`).
     #[arg(long, default_value_t = 100)]
     pub amvd_window: usize,
@@ -78,6 +83,7 @@ impl RunOptions {
             init: InitChoice::Auto,
             model: None,
             thresholds: None,
+            weights: StreamWeights::F32,
             amvd_window: 100,
             amvd_gamma: 1e-3,
         }
@@ -89,6 +95,7 @@ impl RunOptions {
             spec.model = m.clone();
         }
         spec.thresholds = self.thresholds;
+        spec.weights = self.weights;
         spec.amvd = ClassicalConfig::amvd(self.amvd_window, self.amvd_gamma);
         spec
     }
@@ -646,4 +653,30 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
     )?;
     println!("plot: {}", plot_path.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn replay_takes_the_lstm_weight_storage_and_refuses_an_unknown_one() {
+        let parse = |extra: &[&str]| {
+            let args = ["rinsw", "replay", "drive"].iter().chain(extra);
+            Cli::try_parse_from(args).map(|c| match c.command {
+                Command::Replay(r) => r.run.spec().weights,
+                other => panic!("parsed as {other:?}"),
+            })
+        };
+        assert_eq!(parse(&[]).expect("default"), StreamWeights::F32);
+        assert_eq!(
+            parse(&["--weights", "bf16"]).expect("bf16"),
+            StreamWeights::Bf16
+        );
+        let err = parse(&["--weights", "f16"]).expect_err("f16 is not offered");
+        assert!(
+            err.to_string().contains("possible values: f32, bf16"),
+            "{err}"
+        );
+    }
 }

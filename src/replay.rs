@@ -6,7 +6,7 @@
 use crate::dataset::labels::{ground_truth_labels, LabelConfig};
 use crate::dataset::{GtSample, Sequence};
 use crate::detector::amvd::{ClassicalConfig, ClassicalDetector};
-use crate::detector::lstm::{LstmDetector, Model};
+use crate::detector::lstm::{LstmDetector, Model, StreamWeights};
 use crate::detector::oracle::OracleDetector;
 use crate::detector::{Detector, NoDetector, Thresholds};
 use crate::eval::TrajPoint;
@@ -60,6 +60,8 @@ pub struct DetectorSpec {
     pub amvd: ClassicalConfig,
     /// Overrides the thresholds (of the model for `lstm`, of the pipeline otherwise).
     pub thresholds: Option<Thresholds>,
+    /// Storage of the `lstm` streaming weights.
+    pub weights: StreamWeights,
 }
 
 impl DetectorSpec {
@@ -69,6 +71,7 @@ impl DetectorSpec {
             model: default_model_path(),
             amvd: ClassicalConfig::amvd(100, 1e-3),
             thresholds: None,
+            weights: StreamWeights::F32,
         }
     }
 
@@ -95,8 +98,8 @@ impl DetectorSpec {
                 let model =
                     Model::load(&self.model).map_err(|e| ReplayError::Model(e.to_string()))?;
                 let thr = model.net.cfg.thresholds;
-                let det =
-                    LstmDetector::new(model).map_err(|e| ReplayError::Model(e.to_string()))?;
+                let det = LstmDetector::with_weights(model, self.weights)
+                    .map_err(|e| ReplayError::Model(e.to_string()))?;
                 (Box::new(det), thr)
             }
             DetectorKind::Amvd => {

@@ -125,6 +125,11 @@ fn bad_enum_names_are_named_with_a_suggestion() {
         "{m}"
     );
     assert!(m.ends_with(", at <string>:2"), "{m}");
+    let m = msg("[detector]\nweights = \"f16\"\n");
+    assert!(
+        m.starts_with("config: detector.weights: unknown variant `f16`"),
+        "{m}"
+    );
     let m = msg("[can.time]\nsource = \"recieve\"\n");
     assert!(
         m.starts_with("config: can.time.source: unknown variant"),

@@ -2,6 +2,7 @@
 
 use rinsw::can::codec::TimeSource;
 use rinsw::config::{env_var_for, Config};
+use rinsw::detector::lstm::StreamWeights;
 use rinsw::replay::DetectorKind;
 use std::path::{Path, PathBuf};
 
@@ -188,4 +189,7 @@ fn detector_section_builds_the_replay_spec() {
         rinsw::detector::amvd::ClassicalConfig::amvd(50, 0.002)
     );
     assert_eq!(spec.thresholds, None);
+    assert_eq!(spec.weights, StreamWeights::F32);
+    let c = Config::from_toml_str("[detector]\nweights = \"bf16\"\n").expect("bf16");
+    assert_eq!(c.detector.spec().weights, StreamWeights::Bf16);
 }

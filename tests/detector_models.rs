@@ -6,7 +6,7 @@
 mod shared_data;
 
 use rinsw::dataset::{self, labels::LabelConfig};
-use rinsw::detector::lstm::{LstmDetector, Model};
+use rinsw::detector::lstm::{LstmDetector, Model, StreamWeights};
 use rinsw::detector::score::{predict, Confusion, Profile, Truth};
 use rinsw::detector::{Detector, Thresholds};
 use std::path::{Path, PathBuf};
@@ -72,4 +72,38 @@ fn the_default_model_finds_the_held_out_kitti_stops() {
     .collect();
     let (p, r) = zero_velocity("rinsw-default.safetensors", &drives, 0.95);
     assert!(p >= 0.95 && r >= 0.5, "precision {p:.3}, recall {r:.3}");
+}
+
+#[test]
+fn bf16_weights_keep_the_default_models_scores_on_a_real_drive() {
+    let Some(d) = data() else { return };
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/rinsw-default.safetensors");
+    let load = || Model::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let mut exact = LstmDetector::new(load()).unwrap_or_else(|e| panic!("{e}"));
+    let mut half =
+        LstmDetector::with_weights(load(), StreamWeights::Bf16).unwrap_or_else(|e| panic!("{e}"));
+    let th = Thresholds::default();
+    // A drive with a long stop (0051) and one whose stop scores near the threshold (0018).
+    let (mut worst, mut differ, mut n) = (0f32, 0usize, 0usize);
+    for name in ["2011_09_26_drive_0051", "2011_09_30_drive_0018"] {
+        let seq = dataset::load(&d.join("kitti").join(name)).unwrap_or_else(|e| panic!("{e}"));
+        for s in &seq.imu {
+            let (a, b) = (exact.step(s), half.step(s));
+            for k in 0..4 {
+                worst = worst.max((a.0[k] - b.0[k]).abs());
+            }
+            differ += usize::from(th.flags(&a) != th.flags(&b));
+            n += 1;
+        }
+    }
+    println!("bf16 against f32: largest score difference {worst:.2e}, flags differ on {differ} of {n} samples");
+    assert!(
+        worst > 0.0,
+        "the bf16 path computed exactly the f32 scores: not rounded?"
+    );
+    // Measured 1.5e-2 and 0 of 33245.
+    assert!(
+        worst < 0.05 && (differ as f64) < 1e-3 * n as f64,
+        "{worst} / {differ} of {n}"
+    );
 }

@@ -24,6 +24,7 @@ mod validate;
 
 use crate::can::codec::{CodecConfig, NavEncoderConfig};
 use crate::detector::amvd::ClassicalConfig;
+use crate::detector::lstm::StreamWeights;
 use crate::detector::Thresholds;
 use crate::pipeline::PipelineConfig;
 use crate::replay::{DetectorKind, DetectorSpec};
@@ -118,6 +119,10 @@ pub struct DetectorSection {
     /// Overrides the decision thresholds (of the model for `lstm`, of `pipeline.thresholds`
     /// otherwise); unset: no override.
     pub thresholds: Option<Thresholds>,
+    /// Storage of the LSTM's streaming weights: `f32` (default) or `bf16` (half the memory
+    /// traffic, for a model too large for the cache; each weight rounded to 8 significant
+    /// bits).
+    pub weights: StreamWeights,
     pub amvd: AmvdSection,
 }
 
@@ -127,6 +132,7 @@ impl Default for DetectorSection {
             kind: DetectorKind::Lstm,
             model: None,
             thresholds: None,
+            weights: StreamWeights::F32,
             amvd: AmvdSection::default(),
         }
     }
@@ -141,6 +147,7 @@ impl DetectorSection {
         }
         spec.amvd = ClassicalConfig::amvd(self.amvd.window, self.amvd.gamma);
         spec.thresholds = self.thresholds;
+        spec.weights = self.weights;
         spec
     }
 }

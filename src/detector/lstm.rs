@@ -380,7 +380,12 @@ pub struct LstmDetector {
 
 impl LstmDetector {
     pub fn new(model: Model) -> Result<Self, ModelError> {
-        let net = stream::StreamNet::from_model(&model)?;
+        Self::with_weights(model, StreamWeights::F32)
+    }
+
+    /// With the streaming weights stored as `storage` says ([`StreamWeights`]).
+    pub fn with_weights(model: Model, storage: StreamWeights) -> Result<Self, ModelError> {
+        let net = stream::StreamNet::with_weights(&model, storage)?;
         let block = BlockAccumulator::new(model.net.cfg.subsample, model.net.cfg.spread_blocks);
         Ok(Self {
             cfg: model.net.cfg,
@@ -420,6 +425,7 @@ impl Detector for LstmDetector {
 }
 
 pub mod stream;
+pub use stream::StreamWeights;
 
 #[cfg(test)]
 mod tests;

@@ -10,18 +10,99 @@
 //!
 //! Why hand-written: candle has no allocation-free single-vector path, and no other
 //! well-kept crate runs a PyTorch-layout LSTM on nalgebra.
+//!
+//! Weights are kept in f32 ([`StreamWeights::F32`], the default: equal to candle to 1e-5) or
+//! in bfloat16 ([`StreamWeights::Bf16`]): half the bytes, for a step that is bound by memory
+//! bandwidth (the paper-size network's 12 MB of f32 weights do not fit this machine's 8 MiB
+//! L3, its 6 MB of bf16 do). The arithmetic stays f32; only each weight is rounded to 8
+//! significant bits (relative error ≤ 2⁻⁸). bf16 rather than IEEE f16 because widening it is a
+//! shift, which the compiler vectorises without intrinsics; and no CPU-specific path (FMA),
+//! so a drive gives the same scores on every x86-64.
 
 use super::{lock_vars, Model, ModelError};
 use crate::detector::features::Features;
 use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// How the streaming step stores its weights (see the module doc).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum StreamWeights {
+    /// f32, as trained.
+    #[default]
+    F32,
+    /// bfloat16 (each weight rounded to nearest even), f32 arithmetic.
+    Bf16,
+}
+
+/// A weight matrix `[rows × cols]` in one of the two storages.
+enum Weights {
+    /// Column-major: `gemv` streams the weights once in memory order (the paper-size
+    /// weights, 12 MB, do not fit in this machine's 8 MB L3: that step is bound by memory
+    /// bandwidth). A row-major dot-product layout measured 10–20 % slower here.
+    F32(DMatrix<f32>),
+    /// Row-major bf16 bit patterns (the upper half of the f32's bits).
+    Bf16 { cols: usize, bits: Vec<u16> },
+}
+
+/// Lanes of the bf16 dot product: eight partial sums, which the compiler keeps in vector
+/// registers (a single running sum would not vectorise, float addition being ordered).
+const LANES: usize = 8;
+
+impl Weights {
+    fn new(m: DMatrix<f32>, storage: StreamWeights) -> Self {
+        match storage {
+            StreamWeights::F32 => Self::F32(m),
+            StreamWeights::Bf16 => {
+                let mut bits = Vec::with_capacity(m.len());
+                for row in m.row_iter() {
+                    bits.extend(row.iter().map(|&w| half::bf16::from_f32(w).to_bits()));
+                }
+                Self::Bf16 {
+                    cols: m.ncols(),
+                    bits,
+                }
+            }
+        }
+    }
+
+    /// `out += W x`.
+    fn gemv_add(&self, x: &DVector<f32>, out: &mut DVector<f32>) {
+        match self {
+            Self::F32(m) => out.gemv(1.0, m, x, 1.0),
+            Self::Bf16 { cols: 0, .. } => {}
+            Self::Bf16 { cols, bits } => {
+                let x = x.as_slice();
+                for (o, row) in out.iter_mut().zip(bits.chunks_exact(*cols)) {
+                    *o += dot_bf16(row, x);
+                }
+            }
+        }
+    }
+}
+
+fn widen(b: u16) -> f32 {
+    f32::from_bits(u32::from(b) << 16)
+}
+
+/// `Σ w_k x_k` with `w` in bf16 bits.
+fn dot_bf16(w: &[u16], x: &[f32]) -> f32 {
+    let mut acc = [0f32; LANES];
+    let (wc, xc) = (w.chunks_exact(LANES), x.chunks_exact(LANES));
+    let (wr, xr) = (wc.remainder(), xc.remainder());
+    for (w, x) in wc.zip(xc) {
+        for k in 0..LANES {
+            acc[k] += widen(w[k]) * x[k];
+        }
+    }
+    let tail: f32 = wr.iter().zip(xr).map(|(&w, &x)| widen(w) * x).sum();
+    acc.iter().sum::<f32>() + tail
+}
 
 struct Layer {
-    /// [4H × input], [4H × H], rows in gate order i, f, g, o. Column-major: `gemv` streams
-    /// the weights once in memory order (the paper-size weights, 12 MB, do not fit in this
-    /// machine's 8 MB L3: that step is bound by memory bandwidth). A row-major dot-product
-    /// layout measured 10–20 % slower here.
-    w_ih: DMatrix<f32>,
-    w_hh: DMatrix<f32>,
+    /// [4H × input], [4H × H], rows in gate order i, f, g, o.
+    w_ih: Weights,
+    w_hh: Weights,
     /// b_ih + b_hh, [4H].
     b: DVector<f32>,
     h: DVector<f32>,
@@ -30,7 +111,7 @@ struct Layer {
 }
 
 struct Head {
-    w1: DMatrix<f32>,
+    w1: Weights,
     b1: DVector<f32>,
     w2: DVector<f32>,
     b2: f32,
@@ -56,8 +137,13 @@ fn tanh(x: f32) -> f32 {
 }
 
 impl StreamNet {
-    /// Copy the weights out of `model` (state zeroed).
+    /// Copy the weights out of `model` in f32 (state zeroed).
     pub fn from_model(model: &Model) -> Result<Self, ModelError> {
+        Self::with_weights(model, StreamWeights::F32)
+    }
+
+    /// Copy the weights out of `model`, stored as `storage` says (state zeroed).
+    pub fn with_weights(model: &Model, storage: StreamWeights) -> Result<Self, ModelError> {
         let cfg = &model.net.cfg;
         let vars = lock_vars(&model.vars)?;
         let get = |name: &str| -> Result<(Vec<usize>, Vec<f32>), ModelError> {
@@ -68,7 +154,7 @@ impl StreamNet {
             let t = v.as_tensor();
             Ok((t.dims().to_vec(), t.flatten_all()?.to_vec1::<f32>()?))
         };
-        let matrix = |name: &str, rows: usize, cols: usize| -> Result<DMatrix<f32>, ModelError> {
+        let matrix = |name: &str, rows: usize, cols: usize| -> Result<Weights, ModelError> {
             let (dims, data) = get(name)?;
             if dims != [rows, cols] {
                 return Err(ModelError::Shape {
@@ -76,7 +162,10 @@ impl StreamNet {
                     msg: format!("tensor '{name}' has shape {dims:?}, expected [{rows}, {cols}]"),
                 });
             }
-            Ok(DMatrix::from_row_slice(rows, cols, &data))
+            Ok(Weights::new(
+                DMatrix::from_row_slice(rows, cols, &data),
+                storage,
+            ))
         };
 
         let vector = |name: &str, len: usize| -> Result<DVector<f32>, ModelError> {
@@ -152,7 +241,7 @@ impl StreamNet {
             let top = &self.stacks[if shared { 0 } else { k }];
             let Some(last) = top.last() else { continue };
             head.z.copy_from(&head.b1);
-            head.z.gemv(1.0, &head.w1, &last.h, 1.0);
+            head.w1.gemv_add(&last.h, &mut head.z);
             head.z.apply(|v| *v = v.max(0.0));
             logits[k] = head.w2.dot(&head.z) + head.b2;
         }
@@ -164,8 +253,8 @@ impl Layer {
     fn step(&mut self, input: &DVector<f32>) {
         let n = self.h.len();
         self.gates.copy_from(&self.b);
-        self.gates.gemv(1.0, &self.w_ih, input, 1.0);
-        self.gates.gemv(1.0, &self.w_hh, &self.h, 1.0);
+        self.w_ih.gemv_add(input, &mut self.gates);
+        self.w_hh.gemv_add(&self.h, &mut self.gates);
         let g = self.gates.as_slice();
         for j in 0..n {
             let i = sigmoid(g[j]);

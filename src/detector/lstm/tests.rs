@@ -48,6 +48,18 @@ fn as_tensor(feats: &[Features], nf: usize) -> Tensor {
     Tensor::from_vec(flat, (1, feats.len(), nf), &Device::Cpu).expect("tensor")
 }
 
+/// The four logits of two computations agree to 1e-5.
+fn assert_close(a: &[f32], b: &[f32], what: std::fmt::Arguments) {
+    for k in 0..4 {
+        assert!(
+            (a[k] - b[k]).abs() < 1e-5,
+            "{what}, profile {k}: {} vs {}",
+            a[k],
+            b[k]
+        );
+    }
+}
+
 #[test]
 fn streaming_step_equals_whole_sequence_forward() {
     for (arch, spread) in [(Arch::Shared, 0), (Arch::PerProfile, 0), (Arch::Shared, 3)] {
@@ -89,14 +101,11 @@ fn hand_written_stream_step_equals_candle_step() {
         for (i, f) in features(60).iter().enumerate() {
             let a = model.net.step(f, &mut state).expect("candle step");
             let b = fast.step(f);
-            for k in 0..4 {
-                assert!(
-                    (a[k] - b[k]).abs() < 1e-5,
-                    "{arch:?}/{spread} step {i} profile {k}: candle {} vs nalgebra {}",
-                    a[k],
-                    b[k]
-                );
-            }
+            assert_close(
+                &a,
+                &b,
+                format_args!("{arch:?}/{spread} step {i}, candle vs nalgebra"),
+            );
         }
         // Reset returns to the zero state: the first step again.
         fast.reset();
@@ -109,6 +118,55 @@ fn hand_written_stream_step_equals_candle_step() {
                 .step(f, &mut state)
                 .expect("step")
                 .map(|v| (v * 1e4).round())
+        );
+    }
+}
+
+/// Round the weight matrices of `model` that the bf16 stream stores in bf16 (the LSTMs' and
+/// the heads' first layers; biases and the last layer stay f32) in place, by candle's own
+/// conversion (nearest even).
+fn round_to_bf16(model: &Model) {
+    let vars = lock_vars(&model.vars).expect("vars");
+    let matrix = |name: &str| name.contains(".weight_") || name.ends_with("fc1.weight");
+    for (_, v) in vars.iter().filter(|(name, _)| matrix(name)) {
+        let rounded = v
+            .as_tensor()
+            .to_dtype(candle_core::DType::BF16)
+            .and_then(|t| t.to_dtype(candle_core::DType::F32))
+            .expect("bf16 round trip");
+        v.set(&rounded).expect("set");
+    }
+}
+
+#[test]
+fn bf16_stream_step_equals_candle_on_the_rounded_weights() {
+    // Features 12 and 18 wide, hidden 8: the dot product's tail and its full lanes.
+    for (arch, spread) in [(Arch::Shared, 0), (Arch::PerProfile, 2)] {
+        let model = Model::init(with_spread(arch, spread), 7).expect("model");
+        let mut exact = stream::StreamNet::from_model(&model).expect("f32 net");
+        let mut fast =
+            stream::StreamNet::with_weights(&model, StreamWeights::Bf16).expect("bf16 net");
+        round_to_bf16(&model);
+        let mut state = model.net.zero_state().expect("state");
+        let mut rounding = 0f32;
+        for (i, f) in features(60).iter().enumerate() {
+            let a = model.net.step(f, &mut state).expect("candle step");
+            let b = fast.step(f);
+            let c = exact.step(f);
+            assert_close(
+                &a,
+                &b,
+                format_args!("{arch:?}/{spread} step {i}, candle vs bf16"),
+            );
+            for k in 0..4 {
+                rounding = rounding.max((c[k] - b[k]).abs());
+            }
+        }
+        // The weights really were rounded: the f32 copy (taken before) is off by more than
+        // the tolerance above, so an unrounded bf16 path would have failed it.
+        assert!(
+            rounding > 2e-5,
+            "{arch:?}/{spread}: bf16 differs by only {rounding}"
         );
     }
 }
