@@ -1,4 +1,6 @@
-//! `rinsw detector-eval`: the paper's Table II — the learned detector next to the ideal AMVD.
+//! `rinsw detector-eval`: the paper's Table II — the learned detector next to the ideal AMVD,
+//! and what the LSTM's block rate alone costs: the truth itself, taken once per block and
+//! held ([`Truth::held`]).
 
 use crate::dataset::labels::LabelConfig;
 use crate::dataset::{self, Sequence};
@@ -71,11 +73,16 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
     };
     let mut swept: [Vec<(f32, Confusion)>; 4] =
         std::array::from_fn(|_| grid.iter().map(|&t| (t, Confusion::default())).collect());
+    // The truth taken at the LSTM's rate and held: what the block rate alone costs.
+    let block = det.config().subsample;
+    let mut bound = [Confusion::default(); 4];
     for (s, t) in seqs.iter().zip(&truths) {
         let scores = score_all(&mut det, &s.imu);
         let pred: Vec<_> = scores.iter().map(|x| thresholds.flags(x)).collect();
+        let held = t.held(block);
         for p in Profile::ALL {
             lstm[p.index()] += t.confusion(&pred, p);
+            bound[p.index()] += t.confusion(&held, p);
             if a.sweep {
                 for (acc, c) in swept[p.index()].iter_mut().zip(t.sweep(&scores, p, &grid)) {
                     acc.1 += c;
@@ -106,6 +113,11 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
             name: "LSTM".into(),
             profile: p,
             confusion: lstm[p.index()],
+        });
+        rows.push(DetectorRow {
+            name: format!("truth held per {block} samples"),
+            profile: p,
+            confusion: bound[p.index()],
         });
     }
     if a.json {

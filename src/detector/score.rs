@@ -262,6 +262,26 @@ impl Truth {
         confusion(pred, &self.labels.flags, &self.labelled, profile)
     }
 
+    /// The flags of a detector that knows the truth but, like the LSTM, decides once per block
+    /// of `block` samples, at the block's last sample, and holds that decision until the next
+    /// block ends (nothing before the first). Its score is what the block rate alone costs:
+    /// each stop's start and end is late by up to a block. Where stops last a few seconds, as
+    /// in the held-out KITTI drives, that alone keeps zero-velocity precision near 0.99
+    /// (models/README.md). Not a bound for labels that flicker within a block (z^ANG): there
+    /// a detector that does not follow them scores better than holding them.
+    pub fn held(&self, block: usize) -> Vec<MotionFlags> {
+        let block = block.max(1);
+        let mut now = MotionFlags::NONE;
+        let mut out = Vec::with_capacity(self.labels.flags.len());
+        for (i, f) in self.labels.flags.iter().enumerate() {
+            if (i + 1) % block == 0 {
+                now = *f;
+            }
+            out.push(now);
+        }
+        out
+    }
+
     /// Confusion of `profile` at each of `thresholds`, from the detector's raw `scores` (one
     /// per IMU sample): a sample is detected when its score reaches the threshold, as in
     /// [`Thresholds::flags`]. All zero when the truth cannot label the profile.
@@ -400,7 +420,6 @@ pub fn format_table(rows: &[DetectorRow]) -> String {
     out
 }
 
-/// Three decimals, "-" where undefined.
 /// Three decimals, or "-" where the value is undefined (NaN).
 pub fn fixed3(x: f64) -> String {
     if x.is_finite() {
@@ -449,6 +468,34 @@ mod tests {
         let ang = confusion(&pred, &truth, &[true; 9], Profile::Ang);
         assert_eq!(ang.tn, 9);
         assert!(ang.precision().is_nan() && ang.recall().is_nan() && ang.f1().is_nan());
+    }
+
+    #[test]
+    fn truth_held_per_block_is_late_by_up_to_a_block() {
+        // Stopped for samples 25..75 of 100; decisions at samples 9, 19, ..., 99.
+        let truth = Truth {
+            labels: Labels {
+                flags: (0..100).map(|i| vel((25..75).contains(&i))).collect(),
+                available: vel(true),
+            },
+            labelled: vec![true; 100],
+        };
+        let held = truth.held(10);
+        let on: Vec<usize> = (0..100).filter(|&i| held[i].vel).collect();
+        // First decided at 29 (the block 20..29 ends stopped), last held through 78.
+        assert_eq!(on, (29..79).collect::<Vec<_>>());
+        assert_eq!(
+            truth.confusion(&held, Profile::Vel),
+            Confusion {
+                tp: 46,
+                fp: 4,
+                tn: 46,
+                fn_: 4
+            }
+        );
+        // A block of one sample is the truth itself.
+        assert_eq!(truth.held(1), truth.labels.flags);
+        assert_eq!(truth.held(0), truth.labels.flags);
     }
 
     #[test]
