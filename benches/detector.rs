@@ -48,9 +48,9 @@ fn config(
     }
 }
 
-fn detector(cfg: ModelConfig) -> LstmDetector {
+fn detector(cfg: ModelConfig, weights: StreamWeights) -> LstmDetector {
     let model = Model::init(cfg, 1).expect("model");
-    LstmDetector::new(model).expect("detector")
+    LstmDetector::with_weights(model, weights).expect("detector")
 }
 
 fn bench(c: &mut Criterion) {
@@ -63,36 +63,44 @@ fn bench(c: &mut Criterion) {
     };
     let mut k = 0u64;
 
-    let mut d = detector(config(Arch::Shared, 64, 32, 10, DEFAULT_SPREAD));
+    let mut d = detector(
+        config(Arch::Shared, 64, 32, 10, DEFAULT_SPREAD),
+        StreamWeights::F32,
+    );
     c.bench_function("detector/default (shared 2x64, /10) per IMU sample", |b| {
         b.iter(|| {
             k += 1;
             d.step(black_box(&sample(k)))
         })
     });
-    let mut d = detector(config(Arch::Shared, 64, 32, 1, DEFAULT_SPREAD));
+    let mut d = detector(
+        config(Arch::Shared, 64, 32, 1, DEFAULT_SPREAD),
+        StreamWeights::F32,
+    );
     c.bench_function("detector/default (shared 2x64) per recurrent step", |b| {
         b.iter(|| {
             k += 1;
             d.step(black_box(&sample(k)))
         })
     });
-    let mut d = detector(config(Arch::PerProfile, 64, 32, 1, 0));
+    let mut d = detector(config(Arch::PerProfile, 64, 32, 1, 0), StreamWeights::F32);
     c.bench_function("detector/per-profile 4x(2x64) per recurrent step", |b| {
         b.iter(|| {
             k += 1;
             d.step(black_box(&sample(k)))
         })
     });
-    let mut d = detector(config(Arch::PerProfile, 250, 250, 1, 0));
+    let mut d = detector(config(Arch::PerProfile, 250, 250, 1, 0), StreamWeights::F32);
     c.bench_function("detector/paper-size 4x(2x250) per sample (100 Hz)", |b| {
         b.iter(|| {
             k += 1;
             d.step(black_box(&sample(k)))
         })
     });
-    let model = Model::init(config(Arch::PerProfile, 250, 250, 1, 0), 1).expect("model");
-    let mut d = LstmDetector::with_weights(model, StreamWeights::Bf16).expect("detector");
+    let mut d = detector(
+        config(Arch::PerProfile, 250, 250, 1, 0),
+        StreamWeights::Bf16,
+    );
     c.bench_function(
         "detector/paper-size 4x(2x250) bf16 weights per sample (100 Hz)",
         |b| {

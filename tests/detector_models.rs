@@ -15,12 +15,17 @@ fn data() -> Option<PathBuf> {
     shared_data::dir("", "wid/trial09/imu.csv")
 }
 
+/// A shipped model file.
+fn shipped(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join(name)
+}
+
 /// Zero-velocity precision and recall of `model` over `drives` (pooled) with z^VEL threshold
 /// `vel`.
 fn zero_velocity(model: &str, drives: &[PathBuf], vel: f32) -> (f64, f64) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("models")
-        .join(model);
+    let path = shipped(model);
     let model = Model::load(&path).unwrap_or_else(|e| panic!("{e}"));
     let mut det = LstmDetector::new(model).unwrap_or_else(|e| panic!("{e}"));
     let th = Thresholds {
@@ -77,7 +82,7 @@ fn the_default_model_finds_the_held_out_kitti_stops() {
 #[test]
 fn bf16_weights_keep_the_default_models_scores_on_a_real_drive() {
     let Some(d) = data() else { return };
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/rinsw-default.safetensors");
+    let path = shipped("rinsw-default.safetensors");
     let load = || Model::load(&path).unwrap_or_else(|e| panic!("{e}"));
     let mut exact = LstmDetector::new(load()).unwrap_or_else(|e| panic!("{e}"));
     let mut half =
@@ -87,6 +92,9 @@ fn bf16_weights_keep_the_default_models_scores_on_a_real_drive() {
     let (mut worst, mut differ, mut n) = (0f32, 0usize, 0usize);
     for name in ["2011_09_26_drive_0051", "2011_09_30_drive_0018"] {
         let seq = dataset::load(&d.join("kitti").join(name)).unwrap_or_else(|e| panic!("{e}"));
+        // Each drive from the zero state, as replay runs it.
+        exact.reset();
+        half.reset();
         for s in &seq.imu {
             let (a, b) = (exact.step(s), half.step(s));
             for k in 0..4 {
@@ -101,7 +109,7 @@ fn bf16_weights_keep_the_default_models_scores_on_a_real_drive() {
         worst > 0.0,
         "the bf16 path computed exactly the f32 scores: not rounded?"
     );
-    // Measured 1.5e-2 and 0 of 33245.
+    // Measured 1.4e-2 and 20 of 33245 (each drive from the zero state).
     assert!(
         worst < 0.05 && (differ as f64) < 1e-3 * n as f64,
         "{worst} / {differ} of {n}"

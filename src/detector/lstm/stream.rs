@@ -19,7 +19,7 @@
 //! shift, which the compiler vectorises without intrinsics; and no CPU-specific path (FMA),
 //! so a drive gives the same scores on every x86-64.
 
-use super::{lock_vars, Model, ModelError};
+use super::{lock_vars, sigmoid, Model, ModelError};
 use crate::detector::features::Features;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -123,10 +123,6 @@ pub struct StreamNet {
     stacks: Vec<Vec<Layer>>,
     heads: Vec<Head>,
     x: DVector<f32>,
-}
-
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
 }
 
 /// tanh through one exponential (libm's tanhf costs about twice an expf here); exact to a few
