@@ -48,6 +48,8 @@ pub enum Command {
     Play(crate::cli_vcan::PlayArgs),
     /// CAN in -> CAN out latency of the daemon on a live (v)CAN interface: p50 / p99 / max.
     BenchLatency(crate::cli_vcan::BenchLatencyArgs),
+    /// Measure how recorded drives' IMUs vibrate, stopped and moving (the simulator's table).
+    Spectra(crate::cli_sim::SpectraArgs),
 }
 
 #[derive(Args, Debug, Clone)]
@@ -173,6 +175,7 @@ pub fn main(cli: Cli) -> Result<()> {
         Command::Decode(a) => crate::cli_can::decode_cmd(a),
         Command::Play(a) => crate::cli_vcan::play_cmd(a),
         Command::BenchLatency(a) => crate::cli_vcan::bench_latency_cmd(a),
+        Command::Spectra(a) => crate::cli_sim::spectra_cmd(a),
     }
 }
 
@@ -271,9 +274,10 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         let mut plotted = Vec::new();
         for run in &runs {
             let traj = run.trajectory();
-            match eval::evaluate(&traj, &seq.gt) {
-                Some(m) => rows.push(row(&seq.name, run, a.run.detector, m)),
-                None => eprintln!(
+            match (eval::evaluate(&traj, &seq.gt), run.never_initialised(&cfg)) {
+                (Some(m), _) => rows.push(row(&seq.name, run, a.run.detector, m)),
+                (None, Some(why)) => eprintln!("{} {}: {why}", seq.name, run.method.label()),
+                (None, None) => eprintln!(
                     "{} {}: no ground truth overlaps the estimate, no metrics",
                     seq.name,
                     run.method.label()

@@ -11,6 +11,7 @@ pub mod cli;
 pub mod cli_can;
 pub mod cli_detector;
 pub mod cli_run;
+pub mod cli_sim;
 pub mod cli_train;
 pub mod cli_vcan;
 pub mod config;

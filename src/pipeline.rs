@@ -16,7 +16,8 @@
 use crate::detector::{Detector, Scores, Thresholds};
 use crate::nav::iekf::{Cov15, FilterConfig, Iekf, ImuInput, NavState, Vector15};
 use crate::nav::imu::{ImuSample, MotionFlags};
-use crate::nav::init::{Alignment, InitConfig, StaticAligner};
+use crate::nav::init::{Alignment, InitConfig};
+use crate::nav::still::{RestSignature, StillWindow, StopFinder};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
@@ -87,7 +88,8 @@ impl InitPose {
 /// How the filter starts.
 #[derive(Debug, Clone, PartialEq)]
 pub enum InitMode {
-    /// Self-initialise on the first stop of ≥ `min_stop_s` (paper Sec. IV-C-4).
+    /// Self-initialise on the first stop of ≥ `min_stop_s` that the static test finds
+    /// (paper Sec. IV-C-4; [`crate::nav::still`]).
     Stop(InitPose),
     /// Start at the first sample from a given state and covariance.
     Given(Box<(NavState, Cov15)>),
@@ -149,21 +151,56 @@ pub struct NavOutput {
     pub update_rows: u8,
 }
 
+/// How the search for a stop went: what the messages say when none was found.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StopSearch {
+    /// Windows of `min_stop_s` the static test judged.
+    pub windows: u64,
+    /// Windows it found still (the first initialises; later ones may refresh the reference).
+    pub still: u64,
+    /// The stillest window judged: its statistic (max log₁₀ R) and its end time.
+    pub best_log_ratio: f64,
+    pub best_t: f64,
+    /// Times the at-rest reference was refreshed at a confident stop.
+    pub refreshes: u64,
+}
+
+impl StopSearch {
+    /// What the search found, in one line, for a filter that has not initialised: no stop was
+    /// found (and how close the stillest window came), or none was judged at all.
+    pub fn describe(&self, init: &InitConfig) -> String {
+        if self.windows == 0 {
+            return format!(
+                "no stop found: not one {:.1} s window of samples to judge (too short, or gaps)",
+                init.min_stop_s
+            );
+        }
+        format!(
+            "no stop found: none of {} windows of {:.1} s was still (the stillest, ending at t = {:.1} s, has log10 R = {:.2}; the static test needs <= {:.2})",
+            self.windows, init.min_stop_s, self.best_t, self.best_log_ratio, init.static_log_ratio
+        )
+    }
+}
+
 pub struct Pipeline {
     cfg: PipelineConfig,
     detector: Box<dyn Detector>,
     init: InitMode,
-    aligner: StaticAligner,
+    stops: StopFinder,
     filter: Option<Iekf>,
     prev: Option<ImuSample>,
     counters: Counters,
     alignment: Option<Alignment>,
+    reference: Option<RestSignature>,
+    search: StopSearch,
+    /// Since when the detector has flagged zero velocity without a break (None: not now).
+    vel_since: Option<f64>,
 }
 
 impl Pipeline {
     pub fn new(cfg: PipelineConfig, detector: Box<dyn Detector>, init: InitMode) -> Self {
         Self {
-            aligner: StaticAligner::new(cfg.init),
+            stops: StopFinder::new(cfg.init.still(), cfg.init.min_stop_s),
             cfg,
             detector,
             init,
@@ -171,7 +208,39 @@ impl Pipeline {
             prev: None,
             counters: Counters::default(),
             alignment: None,
+            reference: None,
+            search: StopSearch {
+                best_log_ratio: f64::INFINITY,
+                ..StopSearch::default()
+            },
+            vel_since: None,
         }
+    }
+
+    /// Start with a known at-rest reference (a warm start: the state file keeps it).
+    pub fn with_reference(mut self, reference: RestSignature) -> Self {
+        self.set_reference(reference);
+        self
+    }
+
+    fn set_reference(&mut self, r: RestSignature) {
+        self.detector.set_reference(&r);
+        self.reference = Some(r);
+    }
+
+    /// The vehicle's at-rest reference: from the stop the filter initialised on (or the state
+    /// file), refreshed at each confident stop.
+    pub fn reference(&self) -> Option<&RestSignature> {
+        self.reference.as_ref()
+    }
+
+    /// How the search for stops went.
+    pub fn stop_search(&self) -> &StopSearch {
+        &self.search
+    }
+
+    pub fn config(&self) -> &PipelineConfig {
+        &self.cfg
     }
 
     pub fn counters(&self) -> &Counters {
@@ -208,6 +277,12 @@ impl Pipeline {
         let scores = self.detector.step(s);
         let flags = self.cfg.thresholds.flags(&scores);
         let mut update_rows = 0;
+        self.vel_since = if flags.vel {
+            self.vel_since.or(Some(s.t))
+        } else {
+            None
+        };
+        let still = self.push_stop_finder(s);
 
         let z = self.measured(flags);
         match (&mut self.filter, self.prev) {
@@ -237,7 +312,7 @@ impl Pipeline {
                     );
                 }
             }
-            _ => self.try_initialise(s, flags),
+            _ => self.try_initialise(s, flags, still.as_ref()),
         }
         if update_rows > 0 {
             self.counters.updates += 1;
@@ -298,7 +373,30 @@ impl Pipeline {
         Ok(())
     }
 
-    fn try_initialise(&mut self, s: &ImuSample, flags: MotionFlags) {
+    /// Run the static test on the sample; refresh the reference at a confident stop (the
+    /// test finds the window still and the detector has flagged zero velocity all through it).
+    fn push_stop_finder(&mut self, s: &ImuSample) -> Option<StillWindow> {
+        let before = self.stops.judged();
+        let w = self.stops.push(s);
+        if self.stops.judged() > before {
+            self.search.windows += 1;
+            let r = self.stops.last_log_ratio();
+            if r < self.search.best_log_ratio {
+                self.search.best_log_ratio = r;
+                self.search.best_t = s.t;
+            }
+        }
+        let w = w?;
+        self.search.still += 1;
+        let confident = self.vel_since.is_some_and(|t0| t0 <= w.t_start);
+        if self.filter.is_some() && confident {
+            self.set_reference(RestSignature::from_window(&w));
+            self.search.refreshes += 1;
+        }
+        Some(w)
+    }
+
+    fn try_initialise(&mut self, s: &ImuSample, flags: MotionFlags, still: Option<&StillWindow>) {
         match &self.init {
             InitMode::Given(given) => {
                 let (x, p) = **given;
@@ -318,13 +416,13 @@ impl Pipeline {
                 self.filter = Some(f);
             }
             InitMode::Stop(pose) => {
-                // Without a detector (`none`), the variance test decides what a stop is.
-                let hint = (self.detector.name() != "none").then_some(flags.vel);
-                if let Some(al) = self.aligner.push(s, hint) {
+                if let Some(w) = still {
+                    let al = Alignment::from(w);
                     let (yaw, position) = pose.at(al.t_end);
                     let (x, p) = al.initial_state(yaw, position, &self.cfg.init);
                     self.filter = Some(Iekf::new(x, p, self.cfg.filter));
                     self.alignment = Some(al);
+                    self.set_reference(RestSignature::from_window(w));
                 }
             }
         }
@@ -349,7 +447,8 @@ impl Pipeline {
             });
             self.counters.reinitialisations += 1;
         }
-        self.aligner.reset();
+        self.stops.restart();
+        self.vel_since = None;
         self.detector.reset();
     }
 }
@@ -359,6 +458,7 @@ mod tests {
     use super::*;
     use crate::detector::NoDetector;
     use crate::nav::imu::GRAVITY;
+    use crate::nav::init::InitConfig;
 
     fn rest(t: f64) -> ImuSample {
         ImuSample::new(t, Vector3::new(0.001, 0.0, 0.0), -GRAVITY)
@@ -434,7 +534,86 @@ mod tests {
         }
         assert_eq!(out.map(|o| o.status), Some(Status::Running));
         let al = p.alignment().copied().expect("aligned on the stop");
-        assert!(al.t_end >= 6.0 && al.t_end < 6.1, "aligned at {}", al.t_end);
+        // The 1.5 s window of the static test, from the first still sample at 5 s.
+        assert!(al.t_end >= 6.5 && al.t_end < 6.6, "aligned at {}", al.t_end);
+        let search = *p.stop_search();
+        assert!(search.still >= 1 && search.windows > search.still);
+        assert_eq!(p.reference().map(|r| r.t), Some(al.t_end));
+    }
+
+    /// Flags zero velocity from `from` on, and records the references it is given.
+    struct StopsFrom {
+        from: f64,
+        seen: std::sync::Arc<std::sync::Mutex<Vec<f64>>>,
+    }
+
+    impl Detector for StopsFrom {
+        fn name(&self) -> &str {
+            "test"
+        }
+        fn step(&mut self, s: &ImuSample) -> Scores {
+            Scores(if s.t >= self.from { [1.0; 4] } else { [0.0; 4] })
+        }
+        fn reset(&mut self) {}
+        fn set_reference(&mut self, r: &RestSignature) {
+            self.seen.lock().expect("not poisoned").push(r.t);
+        }
+    }
+
+    #[test]
+    fn the_reference_comes_from_the_first_stop_and_is_refreshed_at_confident_stops() {
+        let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let det = StopsFrom {
+            from: 3.0,
+            seen: seen.clone(),
+        };
+        let init = InitMode::Stop(InitPose::Fixed {
+            yaw: 0.0,
+            position: Vector3::zeros(),
+        });
+        let mut p = Pipeline::new(PipelineConfig::default(), Box::new(det), init);
+        for k in 0..600 {
+            p.step(&rest(k as f64 * 0.01)).expect("valid");
+        }
+        // Initialised at 1.5 s without any flag from the detector, then refreshed by every
+        // still window that the detector flagged all through (its flags start at 3 s).
+        let al = p.alignment().copied().expect("initialised");
+        assert!((al.t_end - 1.5).abs() < 0.011, "{}", al.t_end);
+        let seen = seen.lock().expect("not poisoned").clone();
+        assert_eq!(seen.first().copied(), Some(al.t_end));
+        assert!(seen.len() > 2, "{seen:?}");
+        assert!(
+            seen[1..].iter().all(|&t| t >= 4.5 - 1e-9),
+            "refreshed before a window was flagged all through: {seen:?}"
+        );
+        assert_eq!(p.stop_search().refreshes as usize, seen.len() - 1);
+        assert_eq!(p.reference().map(|r| r.t), seen.last().copied());
+    }
+
+    #[test]
+    fn a_known_reference_reaches_the_detector_before_the_first_sample() {
+        let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let det = StopsFrom {
+            from: f64::INFINITY,
+            seen: seen.clone(),
+        };
+        let w = {
+            let mut f = StopFinder::new(InitConfig::default().still(), 1.5);
+            (0..200).find_map(|k| f.push(&rest(k as f64 * 0.01)))
+        }
+        .expect("still");
+        let r = RestSignature::from_window(&w);
+        let p = Pipeline::new(
+            PipelineConfig::default(),
+            Box::new(det),
+            InitMode::Stop(InitPose::Fixed {
+                yaw: 0.0,
+                position: Vector3::zeros(),
+            }),
+        )
+        .with_reference(r);
+        assert_eq!(p.reference(), Some(&r));
+        assert_eq!(*seen.lock().expect("not poisoned"), vec![r.t]);
     }
 
     #[test]

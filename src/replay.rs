@@ -10,9 +10,11 @@ use crate::detector::lstm::{LstmDetector, Model, StreamWeights};
 use crate::detector::oracle::OracleDetector;
 use crate::detector::{Detector, NoDetector, Thresholds};
 use crate::eval::TrajPoint;
-use crate::nav::init::given_state;
+use crate::nav::init::{given_state, Alignment};
+use crate::nav::still::RestSignature;
 use crate::pipeline::{
     Counters, InitMode, InitPose, NavOutput, Pipeline, PipelineConfig, Rejection, Status,
+    StopSearch,
 };
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
@@ -167,6 +169,24 @@ pub struct Run {
     /// Rejected samples: index in the sequence and why.
     pub rejected: Vec<(usize, Rejection)>,
     pub counters: Counters,
+    /// The stop the filter initialised on (`stop` initialisation), the search for stops, and
+    /// the at-rest reference at the end.
+    pub alignment: Option<Alignment>,
+    pub search: StopSearch,
+    pub reference: Option<RestSignature>,
+}
+
+impl Run {
+    /// Why there is no estimate, when the filter never ran: the stop search, in one line.
+    pub fn never_initialised(&self, cfg: &PipelineConfig) -> Option<String> {
+        let running = self.outputs.iter().any(|o| o.status == Status::Running);
+        (!running).then(|| {
+            format!(
+                "the filter never initialised: {}",
+                self.search.describe(&cfg.init)
+            )
+        })
+    }
 }
 
 impl Run {
@@ -296,5 +316,8 @@ pub fn run(
         outputs,
         rejected,
         counters: *pipeline.counters(),
+        alignment: pipeline.alignment().copied(),
+        search: *pipeline.stop_search(),
+        reference: pipeline.reference().copied(),
     })
 }

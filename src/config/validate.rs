@@ -99,8 +99,16 @@ pub(super) fn check(c: &Config) -> Vec<(String, String)> {
     }
     let i = &p.init;
     v.positive("pipeline.init.min_stop_s", i.min_stop_s, "seconds");
-    v.positive("pipeline.init.static_acc_std", i.static_acc_std, "m/s²");
-    v.positive("pipeline.init.static_gyro_std", i.static_gyro_std, "rad/s");
+    v.positive(
+        "pipeline.init.static_log_ratio",
+        i.static_log_ratio,
+        "(log10 ratio)",
+    );
+    v.positive(
+        "pipeline.init.static_gravity_band",
+        i.static_gravity_band,
+        "(fraction of g)",
+    );
     for (k, x) in [
         ("sigma_roll_pitch", i.sigma_roll_pitch),
         ("sigma_yaw", i.sigma_yaw),

@@ -76,9 +76,16 @@ pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
         thresholds,
         ..cfg.pipeline
     };
+    let mut reference = None;
     let (init, warm) = match state::load(&cfg.daemon.state_file) {
         Ok(Some(s)) => {
-            tracing::info!(file = %cfg.daemon.state_file.display(), t = s.t, "warm start from the state file");
+            tracing::info!(
+                file = %cfg.daemon.state_file.display(),
+                t = s.t,
+                at_rest_reference = s.rest_reference.is_some(),
+                "warm start from the state file"
+            );
+            reference = s.rest_reference;
             (InitMode::Resume(Box::new(s.to_nav()), s.t), true)
         }
         Ok(None) => (
@@ -99,7 +106,10 @@ pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
             )
         }
     };
-    let pipeline = Pipeline::new(pcfg, detector, init);
+    let mut pipeline = Pipeline::new(pcfg, detector, init);
+    if let Some(r) = reference {
+        pipeline = pipeline.with_reference(r);
+    }
     Ok((
         Gateway::new(
             assembler,
@@ -167,6 +177,14 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
         .join()
         .map_err(|_| anyhow::anyhow!("writer thread panicked"))?;
     save_state(&gateway, cfg, &mut summary);
+    if gateway.last_running().is_none() {
+        let p = gateway.pipeline();
+        tracing::warn!(
+            samples = gateway.counters().samples,
+            "the filter never initialised: {}",
+            p.stop_search().describe(&p.config().init)
+        );
+    }
     let _ = notify::stopping();
     summary.gateway = *gateway.counters();
     summary.assembler = *gateway.assembler_counters();
@@ -189,6 +207,9 @@ fn pipeline_loop(
     let mut last_state = Instant::now();
     let state_period = Duration::from_secs_f64(cfg.daemon.state_period_s.max(0.1));
     let mut ready = false;
+    let mut running = false;
+    // Sample time of the last "still waiting for a stop" message.
+    let mut last_wait_note: Option<f64> = None;
     let tick = ping
         .unwrap_or(Duration::from_millis(500))
         .min(Duration::from_millis(500));
@@ -215,6 +236,7 @@ fn pipeline_loop(
                     tracing::info!("first sample processed: READY");
                     ready = true;
                 }
+                note_initialisation(gateway, &mut running, &mut last_wait_note);
                 if send {
                     // Stamped with the receive time of the frame that completed the sample.
                     if tx.send((t_rx, *gateway.frames())).is_err() {
@@ -241,11 +263,44 @@ fn pipeline_loop(
     }
 }
 
+/// Log when the filter starts (on which stop, with what at-rest reference) and, while it
+/// waits, once a minute of sample time what the search for a stop has found.
+fn note_initialisation(gateway: &Gateway, running: &mut bool, last_note: &mut Option<f64>) {
+    let (Some(out), p) = (gateway.last_output(), gateway.pipeline()) else {
+        return;
+    };
+    let now_running = out.status == crate::pipeline::Status::Running;
+    if now_running && !*running {
+        match (p.alignment(), p.reference()) {
+            (Some(al), Some(r)) => tracing::info!(
+                t = al.t_end,
+                stop_s = al.duration_s,
+                gyro_spread = r.gyro_spread(),
+                acc_spread = r.acc_spread(),
+                "initialised on a stop; its at-rest signature is the vehicle's reference"
+            ),
+            _ => tracing::info!(t = out.t, "running from the saved state"),
+        }
+    }
+    *running = now_running;
+    if !now_running && last_note.is_none_or(|t| out.t - t >= 60.0) {
+        if last_note.is_some() {
+            tracing::info!(
+                t = out.t,
+                "waiting for a stop: {}",
+                p.stop_search().describe(&p.config().init)
+            );
+        }
+        *last_note = Some(out.t);
+    }
+}
+
 fn save_state(gateway: &Gateway, cfg: &Config, summary: &mut Summary) {
     let (Some(out), Some(f)) = (gateway.last_running(), gateway.pipeline().filter()) else {
         return;
     };
-    let s = state::State::new(&out.state, &f.p, out.t, state::unix_ms_now());
+    let s = state::State::new(&out.state, &f.p, out.t, state::unix_ms_now())
+        .with_reference(gateway.pipeline().reference().copied());
     match state::save_atomic(&cfg.daemon.state_file, &s) {
         Ok(()) => summary.state_writes += 1,
         Err(e) => tracing::warn!(error = %e, "state file not written"),

@@ -6,7 +6,10 @@
 //! covariance is stored whole (15×15 rows, error-state layout ξ_R, ξ_v, ξ_p, e_bω, e_ba of
 //! `nav::iekf`): the attitude–bias and attitude–position correlations are what keep a
 //! warm-started filter consistent (a block-diagonal P would claim a heading better than the
-//! gyro bias allows), and 225 numbers every few seconds cost nothing.
+//! gyro bias allows), and 225 numbers every few seconds cost nothing. Since version 2 it also
+//! keeps the vehicle's at-rest reference ([`RestSignature`]: how this IMU reads at a stop),
+//! which the learned detector reads its inputs against; version 1 files (without it) are
+//! still read.
 //!
 //! Writes are atomic ([`save_atomic`]): temp file in the same directory, fsync, rename over
 //! the old file, fsync the directory. A crash at any point leaves the old file or the new
@@ -20,14 +23,18 @@
 
 use crate::nav::iekf::{Cov15, NavState, DIM};
 use crate::nav::lie::Se23;
+use crate::nav::still::RestSignature;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
-/// Version of the file format this build reads and writes.
-pub const STATE_VERSION: u32 = 1;
+/// Version of the file format this build writes.
+pub const STATE_VERSION: u32 = 2;
+
+/// Versions this build reads (1: before the at-rest reference).
+pub const READABLE_VERSIONS: [u32; 2] = [1, 2];
 
 /// A unit quaternion, Hamilton convention, scalar first (named fields: no order to guess).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -62,6 +69,9 @@ pub struct State {
     pub acc_bias: [f64; 3],
     /// Error covariance P, row by row.
     pub covariance: [[f64; DIM]; DIM],
+    /// The vehicle's at-rest reference (version 2; absent when no stop was seen yet).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rest_reference: Option<RestSignature>,
 }
 
 /// Why a state file could not be read or written.
@@ -80,7 +90,7 @@ pub enum StateError {
         column: usize,
         message: String,
     },
-    #[error("state file {}: format version {found}, this build reads version {STATE_VERSION}", path.display())]
+    #[error("state file {}: format version {found}, this build reads versions 1 and {STATE_VERSION}", path.display())]
     Version { path: PathBuf, found: String },
     #[error("state file {}: {what}", path.display())]
     Invalid { path: PathBuf, what: String },
@@ -112,7 +122,14 @@ impl State {
             gyro_bias: arr(&x.gyro_bias),
             acc_bias: arr(&x.acc_bias),
             covariance,
+            rest_reference: None,
         }
+    }
+
+    /// The same state with the vehicle's at-rest reference.
+    pub fn with_reference(mut self, reference: Option<RestSignature>) -> Self {
+        self.rest_reference = reference;
+        self
     }
 
     /// x̂ and P back, ready for `pipeline::InitMode::Resume` (with [`State::t`]). The quaternion is normalised.
@@ -147,6 +164,9 @@ impl State {
             .any(|v| !v.is_finite())
         {
             return Err("non-finite value (NaN or infinity)".into());
+        }
+        if let Some(r) = &self.rest_reference {
+            r.check()?;
         }
         let norm = (a.w * a.w + a.x * a.x + a.y * a.y + a.z * a.z).sqrt();
         if (norm - 1.0).abs() > 1e-6 {
@@ -251,7 +271,9 @@ pub fn load(path: &Path) -> Result<Option<State>, StateError> {
     }
     let probe: Probe = serde_json::from_str(&text).map_err(corrupt)?;
     match probe.version {
-        Some(v) if v.as_u64() == Some(u64::from(STATE_VERSION)) => {}
+        Some(v)
+            if v.as_u64()
+                .is_some_and(|n| READABLE_VERSIONS.iter().any(|&r| u64::from(r) == n)) => {}
         Some(v) => {
             return Err(StateError::Version {
                 path: path.to_path_buf(),
@@ -346,6 +368,50 @@ mod tests {
         }
     }
 
+    fn reference() -> RestSignature {
+        RestSignature {
+            t: 12.5,
+            duration_s: 1.5,
+            gyro_mean: [-0.0145, 0.0173, 0.0045],
+            acc_mean: [0.3, -0.5, 9.68],
+            spread: [0.01, 0.02, 0.008, 0.4, 0.7, 0.3, 0.35],
+            log_ratio: -0.61,
+        }
+    }
+
+    #[test]
+    fn the_at_rest_reference_is_saved_and_restored() {
+        let dir = TempDir::new("reference");
+        let path = dir.0.join("state.json");
+        let (x, p) = sample(1.0);
+        let s = State::new(&x, &p, 20.0, 1).with_reference(Some(reference()));
+        save_atomic(&path, &s).expect("save");
+        let back = load(&path).expect("load").expect("present");
+        assert_eq!(back.rest_reference, Some(reference()));
+        // A broken reference makes the file unusable, like a broken covariance.
+        let mut bad = reference();
+        bad.spread[4] = -1.0;
+        let mut s = State::new(&x, &p, 20.0, 1).with_reference(Some(bad));
+        let msg = write_and_load("badref", &serde_json::to_string(&s).expect("json"));
+        assert!(msg.contains("rest signature"), "{msg}");
+        // Without one nothing is written for it.
+        s.rest_reference = None;
+        assert!(!serde_json::to_string(&s)
+            .expect("json")
+            .contains("rest_reference"));
+    }
+
+    #[test]
+    fn a_version_1_file_without_a_reference_still_reads() {
+        let text = good_json().replacen("\"version\": 2", "\"version\": 1", 1);
+        assert!(!text.contains("rest_reference"));
+        let dir = TempDir::new("v1");
+        let path = dir.0.join("state.json");
+        fs::write(&path, text).expect("write");
+        let back = load(&path).expect("v1 reads").expect("present");
+        assert_eq!(back.rest_reference, None);
+    }
+
     #[test]
     fn missing_file_is_none() {
         let dir = TempDir::new("missing");
@@ -424,10 +490,10 @@ mod tests {
 
     #[test]
     fn wrong_version_is_named() {
-        let text = good_json().replacen("\"version\": 1", "\"version\": 2", 1);
+        let text = good_json().replacen("\"version\": 2", "\"version\": 3", 1);
         let msg = write_and_load("version", &text);
         assert!(
-            msg.contains("format version 2, this build reads version 1"),
+            msg.contains("format version 3, this build reads versions 1 and 2"),
             "{msg}"
         );
         let msg = write_and_load("noversion", "{\"t\": 1.0}");

@@ -13,6 +13,7 @@ pub mod score;
 pub mod train;
 
 use crate::nav::imu::{ImuSample, MotionFlags};
+use crate::nav::still::RestSignature;
 use serde::{Deserialize, Serialize};
 
 /// Scores (probabilities) of the four profiles: vel, ang, lat, up.
@@ -65,8 +66,13 @@ pub trait Detector: Send {
     fn name(&self) -> &str;
     /// Scores for this sample; called once per accepted sample, in time order.
     fn step(&mut self, s: &ImuSample) -> Scores;
-    /// Forget the carried state (a new drive, a long gap).
+    /// Forget the carried state (a new drive, a long gap). The at-rest reference, a
+    /// property of the vehicle, is kept.
     fn reset(&mut self);
+    /// The vehicle's at-rest reference changed (the stop the filter initialised on, a
+    /// confident stop, the state file). Detectors that read their inputs relative to it keep
+    /// a copy; the others ignore it.
+    fn set_reference(&mut self, _reference: &RestSignature) {}
 }
 
 /// Detects nothing: the filter becomes pure IMU integration.

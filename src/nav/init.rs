@@ -5,14 +5,14 @@
 //! Heading and position are not observable from an IMU at rest: they come from outside (the
 //! caller's initial pose: a configured value in the vehicle, ground truth in evaluations).
 //!
-//! Whether the vehicle stands still comes from the detector's ẑ^VEL when one runs; without a
-//! detector a variance test on the accumulated window decides (quiet IMUs only: a strongly
-//! vibrating idle engine, as in WID, needs the detector). A drive that does not start stopped
-//! waits for its first stop: the pipeline reports `Initialising` until then.
+//! Whether the vehicle stands still is decided by the self-calibrating static test of
+//! [`super::still`], never by the learned detector: a detector trained on another IMU may
+//! never flag a stop on this one, and the filter would never start. A drive that does not
+//! start stopped waits for its first stop: the pipeline reports `Initialising` until then.
 
 use super::iekf::{Cov15, NavState, BA, BG, POS, ROT, VEL};
-use super::imu::ImuSample;
 use super::lie::Se23;
+use super::still::{StillConfig, StillWindow};
 use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -20,12 +20,16 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InitConfig {
-    /// Shortest stop that initialises, s (paper: 1 s).
+    /// Shortest stop that initialises, s: the window of the static test. The paper needs
+    /// 1 s; 1.5 s because at 1 s a smooth highway cruise (comma2k19's phone IMU at 16 m/s)
+    /// passed the test once, and initialising at speed with v = 0 is the one error the
+    /// filter cannot recover from.
     pub min_stop_s: f64,
-    /// Variance test without a detector: largest per-axis std of the specific force, m/s².
-    pub static_acc_std: f64,
-    /// Variance test without a detector: largest per-axis std of the angular rate, rad/s.
-    pub static_gyro_std: f64,
+    /// Static test: largest log₁₀ of the slow-to-noise ratio on any channel
+    /// ([`super::still`]).
+    pub static_log_ratio: f64,
+    /// Static test: largest relative difference of the mean |a| from g.
+    pub static_gravity_band: f64,
     /// Initial 1-σ of roll and pitch after a static alignment, rad (an accelerometer bias of
     /// 0.05 m/s² tilts the estimate by 0.005 rad and cannot be told apart at rest).
     pub sigma_roll_pitch: f64,
@@ -52,9 +56,9 @@ pub struct InitConfig {
 impl Default for InitConfig {
     fn default() -> Self {
         Self {
-            min_stop_s: 1.0,
-            static_acc_std: 0.05,
-            static_gyro_std: 0.01,
+            min_stop_s: 1.5,
+            static_log_ratio: StillConfig::default().max_log_ratio,
+            static_gravity_band: StillConfig::default().gravity_band,
             sigma_roll_pitch: 0.01,
             sigma_yaw: 0.01,
             sigma_vel: 0.01,
@@ -67,6 +71,16 @@ impl Default for InitConfig {
     }
 }
 
+impl InitConfig {
+    /// The static test these settings describe.
+    pub fn still(&self) -> StillConfig {
+        StillConfig {
+            max_log_ratio: self.static_log_ratio,
+            gravity_band: self.static_gravity_band,
+        }
+    }
+}
+
 /// What a stop tells: mean specific force and mean rate over `duration_s`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Alignment {
@@ -75,6 +89,18 @@ pub struct Alignment {
     pub samples: usize,
     pub mean_acc: Vector3<f64>,
     pub mean_gyro: Vector3<f64>,
+}
+
+impl From<&StillWindow> for Alignment {
+    fn from(w: &StillWindow) -> Self {
+        Self {
+            t_end: w.t_end,
+            duration_s: w.duration_s(),
+            samples: w.samples,
+            mean_acc: w.mean_acc,
+            mean_gyro: w.mean_gyro,
+        }
+    }
 }
 
 impl Alignment {
@@ -150,156 +176,51 @@ fn set_diag(p: &mut Cov15, at: usize, d: [f64; 3]) {
     }
 }
 
-/// Accumulates a stop, sample by sample, without allocating (running sums).
-#[derive(Debug, Clone)]
-pub struct StaticAligner {
-    cfg: InitConfig,
-    n: usize,
-    t_start: f64,
-    t_last: f64,
-    sum_acc: Vector3<f64>,
-    sum_acc2: Vector3<f64>,
-    sum_gyro: Vector3<f64>,
-    sum_gyro2: Vector3<f64>,
-}
-
-impl StaticAligner {
-    pub fn new(cfg: InitConfig) -> Self {
-        Self {
-            cfg,
-            n: 0,
-            t_start: 0.0,
-            t_last: 0.0,
-            sum_acc: Vector3::zeros(),
-            sum_acc2: Vector3::zeros(),
-            sum_gyro: Vector3::zeros(),
-            sum_gyro2: Vector3::zeros(),
-        }
-    }
-
-    pub fn reset(&mut self) {
-        *self = Self::new(self.cfg);
-    }
-
-    /// Add a sample. `stationary` is the detector's ẑ^VEL, or `None` to use the variance
-    /// test. Returns the alignment once the stop has lasted `min_stop_s`.
-    pub fn push(&mut self, s: &ImuSample, stationary: Option<bool>) -> Option<Alignment> {
-        if stationary == Some(false) {
-            self.reset();
-            return None;
-        }
-        if self.n == 0 {
-            self.t_start = s.t;
-        }
-        self.n += 1;
-        self.t_last = s.t;
-        self.sum_acc += s.acc;
-        self.sum_acc2 += s.acc.component_mul(&s.acc);
-        self.sum_gyro += s.gyro;
-        self.sum_gyro2 += s.gyro.component_mul(&s.gyro);
-        if stationary.is_none() && !self.window_is_static() {
-            // The window moved: start a new one at this sample.
-            self.reset();
-            return self.push(s, Some(true));
-        }
-        let duration = self.t_last - self.t_start;
-        (duration >= self.cfg.min_stop_s && self.n >= 2).then(|| Alignment {
-            t_end: self.t_last,
-            duration_s: duration,
-            samples: self.n,
-            mean_acc: self.sum_acc / self.n as f64,
-            mean_gyro: self.sum_gyro / self.n as f64,
-        })
-    }
-
-    fn window_is_static(&self) -> bool {
-        if self.n < 2 {
-            return true;
-        }
-        let n = self.n as f64;
-        let std = |sum: &Vector3<f64>, sum2: &Vector3<f64>| {
-            let mean = sum / n;
-            (sum2 / n - mean.component_mul(&mean))
-                .map(|v| v.max(0.0).sqrt())
-                .max()
-        };
-        std(&self.sum_acc, &self.sum_acc2) <= self.cfg.static_acc_std
-            && std(&self.sum_gyro, &self.sum_gyro2) <= self.cfg.static_gyro_std
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nav::imu::GRAVITY;
+    use crate::nav::imu::{ImuSample, GRAVITY};
+    use crate::nav::still::StopFinder;
     use approx::assert_relative_eq;
-
-    fn at_rest(t: f64, rot: &Rotation3<f64>, bias: Vector3<f64>) -> ImuSample {
-        ImuSample::new(t, bias, rot.inverse() * -GRAVITY)
-    }
+    use rand::{rngs::StdRng, SeedableRng};
+    use rand_distr::{Distribution, Normal};
 
     #[test]
     fn recovers_roll_pitch_and_gyro_bias_on_a_stop() {
         let truth = Rotation3::from_euler_angles(0.03, -0.05, 1.0);
         let bias = Vector3::new(0.002, -0.003, 0.001);
-        let mut al = StaticAligner::new(InitConfig::default());
-        let mut out = None;
-        for k in 0..150 {
-            out = out.or(al.push(&at_rest(k as f64 * 0.01, &truth, bias), None));
+        let cfg = InitConfig::default();
+        let mut finder = StopFinder::new(cfg.still(), cfg.min_stop_s);
+        let mut rng = StdRng::seed_from_u64(7);
+        let noise = Normal::new(0.0, 1e-3).expect("σ > 0");
+        let mut n3 = |s: f64| {
+            Vector3::new(
+                noise.sample(&mut rng),
+                noise.sample(&mut rng),
+                noise.sample(&mut rng),
+            ) * s
+        };
+        let mut window = None;
+        for k in 0..300 {
+            let s = ImuSample::new(
+                k as f64 * 0.01,
+                bias + n3(1.0),
+                truth.inverse() * -GRAVITY + n3(10.0),
+            );
+            window = window.or(finder.push(&s));
         }
-        let a = out.expect("a 1.5 s stop must align");
-        assert!((a.duration_s - 1.0).abs() < 0.011);
-        let (x, p) = a.initial_state(1.0, Vector3::new(1.0, 2.0, 3.0), &InitConfig::default());
-        assert_relative_eq!(x.chi.rot.matrix(), truth.matrix(), epsilon = 1e-9);
-        assert_relative_eq!(x.gyro_bias, bias, epsilon = 1e-12);
+        let w = window.expect("a 3 s stop must align");
+        let a = Alignment::from(&w);
+        assert!(
+            (a.duration_s - cfg.min_stop_s).abs() < 0.011,
+            "{}",
+            a.duration_s
+        );
+        assert_eq!(a.samples, 150);
+        let (x, p) = a.initial_state(1.0, Vector3::new(1.0, 2.0, 3.0), &cfg);
+        // 150 samples of 0.01 m/s² noise: the mean tilts by ~1e-4 rad.
+        assert_relative_eq!(x.chi.rot.matrix(), truth.matrix(), epsilon = 1e-3);
+        assert_relative_eq!(x.gyro_bias, bias, epsilon = 3e-4);
         assert!(p.cholesky().is_some());
-    }
-
-    #[test]
-    fn motion_restarts_the_window() {
-        let mut al = StaticAligner::new(InitConfig::default());
-        let rot = Rotation3::identity();
-        for k in 0..90 {
-            assert!(al
-                .push(&at_rest(k as f64 * 0.01, &rot, Vector3::zeros()), None)
-                .is_none());
-        }
-        // A jolt (the car moving) before 1 s is reached.
-        let mut jolt = at_rest(0.9, &rot, Vector3::zeros());
-        jolt.acc.x += 2.0;
-        assert!(al.push(&jolt, None).is_none());
-        // A full second of rest is needed again from here.
-        let mut done = None;
-        for k in 91..300 {
-            if let Some(a) = al.push(&at_rest(k as f64 * 0.01, &rot, Vector3::zeros()), None) {
-                done = Some((k, a));
-                break;
-            }
-        }
-        let (k, a) = done.expect("aligns after a new second of rest");
-        assert!(
-            k >= 190,
-            "aligned at sample {k}, the jolt did not restart the window"
-        );
-        assert!(
-            a.mean_acc.x.abs() < 1e-9,
-            "the jolt must not be in the mean"
-        );
-    }
-
-    #[test]
-    fn detector_flags_override_the_variance_test() {
-        // A vibrating idle engine: the variance test refuses, the detector's ẑ^VEL accepts.
-        let mut al = StaticAligner::new(InitConfig::default());
-        let mut al_flags = StaticAligner::new(InitConfig::default());
-        let (mut plain, mut flagged) = (None, None);
-        for k in 0..200 {
-            let mut s = at_rest(k as f64 * 0.01, &Rotation3::identity(), Vector3::zeros());
-            s.acc.z += if k % 2 == 0 { 0.4 } else { -0.4 };
-            plain = plain.or(al.push(&s, None));
-            flagged = flagged.or(al_flags.push(&s, Some(true)));
-        }
-        assert!(plain.is_none());
-        assert!(flagged.is_some());
     }
 }

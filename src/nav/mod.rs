@@ -5,3 +5,4 @@ pub mod iekf;
 pub mod imu;
 pub mod init;
 pub mod lie;
+pub mod still;

@@ -66,6 +66,35 @@ impl ImuErrors {
         }
     }
 
+    /// A consumer MEMS IMU (a phone's or an infotainment unit's, Bosch BMI/ST LSM class) at
+    /// 100 Hz: gyro noise density ~0.03 °/s/√Hz → 5e-3 rad/s per sample, accelerometer
+    /// ~300 µg/√Hz → 0.03 m/s²; turn-on biases of ~1 °/s and ~15 mg, uncalibrated; in-run
+    /// bias walk ten times the MTi-300's.
+    pub fn consumer() -> Self {
+        Self {
+            sigma_gyro: 5.0e-3,
+            sigma_acc: 0.03,
+            sigma_gyro_bias_rw: 2.0e-4,
+            sigma_acc_bias_rw: 6.0e-4,
+            gyro_bias0: Vector3::new(0.012, -0.018, 0.009),
+            acc_bias0: Vector3::new(0.12, -0.09, 0.15),
+        }
+    }
+
+    /// A navigation-grade IMU (ring-laser or fibre-optic gyros, servo accelerometers) at
+    /// 100 Hz: angle random walk 0.003 °/√h → 9e-6 rad/s per sample, 20 µg/√Hz → 2e-4 m/s²;
+    /// biases 0.01 °/h and 10 µg, stable over a drive.
+    pub fn navigation() -> Self {
+        Self {
+            sigma_gyro: 9.0e-6,
+            sigma_acc: 2.0e-4,
+            sigma_gyro_bias_rw: 1.0e-8,
+            sigma_acc_bias_rw: 1.0e-6,
+            gyro_bias0: Vector3::new(5e-8, -3e-8, 4e-8),
+            acc_bias0: Vector3::new(1e-4, -8e-5, 6e-5),
+        }
+    }
+
     /// First parameter that is negative or not finite, with its name.
     pub(crate) fn invalid(&self) -> Option<(&'static str, f64)> {
         let scalars = [

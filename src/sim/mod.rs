@@ -17,6 +17,7 @@ mod profile;
 mod road;
 mod scenario;
 mod urban;
+pub mod vibration;
 
 #[cfg(test)]
 mod tests;
@@ -28,6 +29,7 @@ pub use imu_errors::ImuErrors;
 pub use road::Motion;
 pub use scenario::{Scenario, ScenarioError, Segment, VehicleParams};
 pub use urban::urban_drive;
+pub use vibration::{SpectraTable, VibrationSpec};
 
 use crate::dataset::{GtSample, Rejections, Sequence};
 use crate::nav::imu::{ImuSample, MotionFlags, GRAVITY};
@@ -103,6 +105,28 @@ pub enum SimError {
     BadErrors { what: &'static str, value: f64 },
 }
 
+/// A simulated IMU in its vehicle: sensor errors, the vehicle's vibration, the mounting.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImuModel {
+    pub errors: ImuErrors,
+    /// Vibration added to the body-frame (ω, a) ([`vibration`]); `None`: a perfectly smooth
+    /// vehicle (the filter's own noise model, for tests of the math).
+    pub vibration: Option<VibrationSpec>,
+    /// Mounting rotation, vehicle ← IMU: the IMU reads Rᵀ times the vehicle-frame values.
+    pub mounting: Rotation3<f64>,
+}
+
+impl ImuModel {
+    /// Sensor errors only, mounted square, no vibration.
+    pub fn clean(errors: ImuErrors) -> Self {
+        Self {
+            errors,
+            vibration: None,
+            mounting: Rotation3::identity(),
+        }
+    }
+}
+
 /// Simulate `scenario` sampled at `rate_hz` (t_n = n / rate_hz, n = 0.. while t_n < duration),
 /// with IMU `errors` drawn from a generator seeded by `seed`: the same inputs give the same
 /// drive, bit for bit.
@@ -112,6 +136,18 @@ pub fn simulate(
     errors: &ImuErrors,
     seed: u64,
 ) -> Result<SimDrive, SimError> {
+    simulate_imu(scenario, rate_hz, &ImuModel::clean(*errors), seed)
+}
+
+/// [`simulate`] with a whole [`ImuModel`]: vibration and mounting too. `imu_clean` stays the
+/// true vehicle-frame motion; `imu` is what the mounted, vibrating, imperfect IMU reads.
+pub fn simulate_imu(
+    scenario: &Scenario,
+    rate_hz: f64,
+    model: &ImuModel,
+    seed: u64,
+) -> Result<SimDrive, SimError> {
+    let errors = &model.errors;
     if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 10_000.0) {
         return Err(SimError::BadRate(rate_hz));
     }
@@ -121,6 +157,12 @@ pub fn simulate(
     let n = ((scenario.duration() * rate_hz - 1e-9).ceil() as usize).max(1);
     let time = |k: usize| k as f64 / rate_hz;
     let mut source = ErrorSource::new(errors, seed);
+    // Its own generator, so that the sensor noise of a seed is the same with or without it.
+    let mut vibration = model
+        .vibration
+        .clone()
+        .map(|v| vibration::Vibration::new(v, rate_hz, seed ^ 0x5649_4252));
+    let mount_t = model.mounting.inverse();
     let mut drive = SimDrive {
         imu: Vec::with_capacity(n),
         imu_clean: Vec::with_capacity(n),
@@ -135,7 +177,14 @@ pub fn simulate(
         let gyro = So3::log(&(cur.rot.inverse() * next.rot)) / dt;
         let acc = cur.rot.inverse() * ((next.v - cur.v) / dt - GRAVITY);
         let (gyro_bias, acc_bias) = (source.gyro_bias, source.acc_bias);
-        let (gyro_meas, acc_meas) = source.corrupt(&gyro, &acc, dt);
+        let (mut gyro_body, mut acc_body) = (gyro, acc);
+        if let Some(v) = &mut vibration {
+            let d = v.step(cur.v.norm());
+            gyro_body += Vector3::new(d[0], d[1], d[2]);
+            acc_body += Vector3::new(d[3], d[4], d[5]);
+        }
+        let (gyro_meas, acc_meas) =
+            source.corrupt(&(mount_t * gyro_body), &(mount_t * acc_body), dt);
         let v_body = cur.rot.inverse() * cur.v;
         let flags = MotionFlags {
             vel: cur.v.norm() < FLAG_VEL,
