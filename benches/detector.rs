@@ -3,9 +3,11 @@
 //! (`detector::lstm::stream`); RAYON_NUM_THREADS=1 is still set so that nothing of candle's
 //! thread pool runs beside it.
 //!
-//! - default: the shipped architecture (shared trunk, 2×64, subsample 10, 0.5 s trailing
-//!   spread) — timed per IMU sample (nine of ten only accumulate the block) and per recurrent
-//!   step;
+//! - default: the shipped architecture (shared trunk, 2×64, the invariant inputs of
+//!   `detector::invariant`, a recurrent step per 0.1 s) — timed per IMU sample at 100 Hz
+//!   (nine of ten only accumulate the block) and per recurrent step (ten samples: the block's
+//!   front end and one step);
+//! - raw: the earlier input (six channels' block statistics, 0.5 s trailing spread);
 //! - paper-size: four LSTMs × 2 layers × 250 hidden, one recurrent step per sample (100 Hz),
 //!   with f32 weights (12 MB: bound by memory bandwidth here) and with bf16 weights (6 MB,
 //!   `--weights bf16`).
@@ -14,14 +16,15 @@
 
 use criterion::Criterion;
 use nalgebra::Vector3;
-use rinsw::detector::features::{feature_count, Normalisation};
+use rinsw::detector::features::{feature_count, InputKind, Normalisation};
+use rinsw::detector::invariant::INVARIANT_FEATURES;
 use rinsw::detector::lstm::{Arch, LstmDetector, Model, ModelConfig, StreamWeights};
 use rinsw::detector::{Detector, Thresholds};
 use rinsw::nav::imu::ImuSample;
 use std::hint::black_box;
 
-/// The shipped default reads the 0.5 s trailing spread (5 blocks); the others the block
-/// features only.
+/// The earlier default (raw inputs) read the 0.5 s trailing spread (5 blocks); the others the
+/// block features only.
 const DEFAULT_SPREAD: usize = 5;
 
 fn config(
@@ -37,6 +40,7 @@ fn config(
         hidden,
         layers: 2,
         head_hidden,
+        inputs: InputKind::Raw,
         subsample,
         spread_blocks,
         normalisation: Normalisation {
@@ -63,11 +67,38 @@ fn bench(c: &mut Criterion) {
     };
     let mut k = 0u64;
 
+    let invariant = ModelConfig {
+        inputs: InputKind::Invariant,
+        normalisation: Normalisation {
+            mean: vec![0.0; INVARIANT_FEATURES],
+            std: vec![1.0; INVARIANT_FEATURES],
+        },
+        ..config(Arch::Shared, 64, 32, 10, 0)
+    };
+    let mut d = detector(invariant.clone(), StreamWeights::F32);
+    c.bench_function("detector/default (shared 2x64, invariant) per IMU sample", |b| {
+        b.iter(|| {
+            k += 1;
+            d.step(black_box(&sample(k)))
+        })
+    });
+    let mut d = detector(invariant, StreamWeights::F32);
+    c.bench_function(
+        "detector/default (shared 2x64, invariant) per recurrent step (10 samples)",
+        |b| {
+            b.iter(|| {
+                for _ in 0..10 {
+                    k += 1;
+                    black_box(d.step(black_box(&sample(k))));
+                }
+            })
+        },
+    );
     let mut d = detector(
         config(Arch::Shared, 64, 32, 10, DEFAULT_SPREAD),
         StreamWeights::F32,
     );
-    c.bench_function("detector/default (shared 2x64, /10) per IMU sample", |b| {
+    c.bench_function("detector/raw (shared 2x64, /10) per IMU sample", |b| {
         b.iter(|| {
             k += 1;
             d.step(black_box(&sample(k)))
@@ -77,7 +108,7 @@ fn bench(c: &mut Criterion) {
         config(Arch::Shared, 64, 32, 1, DEFAULT_SPREAD),
         StreamWeights::F32,
     );
-    c.bench_function("detector/default (shared 2x64) per recurrent step", |b| {
+    c.bench_function("detector/raw (shared 2x64) per recurrent step", |b| {
         b.iter(|| {
             k += 1;
             d.step(black_box(&sample(k)))

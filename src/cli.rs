@@ -48,6 +48,10 @@ pub enum Command {
     Play(crate::cli_vcan::PlayArgs),
     /// CAN in -> CAN out latency of the daemon on a live (v)CAN interface: p50 / p99 / max.
     BenchLatency(crate::cli_vcan::BenchLatencyArgs),
+    /// Leave one IMU out: train without it, score on it, beside the fair and the ideal AMVD.
+    Loio(crate::cli_loio::LoioArgs),
+    /// What the invariant detector reads on a drive, block by block (CSV).
+    Features(crate::cli_detector::FeaturesArgs),
     /// Measure how recorded drives' IMUs vibrate, stopped and moving (the simulator's table).
     Spectra(crate::cli_sim::SpectraArgs),
 }
@@ -176,6 +180,8 @@ pub fn main(cli: Cli) -> Result<()> {
         Command::Play(a) => crate::cli_vcan::play_cmd(a),
         Command::BenchLatency(a) => crate::cli_vcan::bench_latency_cmd(a),
         Command::Spectra(a) => crate::cli_sim::spectra_cmd(a),
+        Command::Features(a) => crate::cli_detector::features_cmd(a),
+        Command::Loio(a) => crate::cli_loio::loio_cmd(a),
     }
 }
 
@@ -544,15 +550,27 @@ fn write_samples_csv(path: &Path, outputs: &[NavOutput]) -> Result<()> {
     Ok(())
 }
 
+/// The demo's car: an MTi-300-class IMU in a vehicle that vibrates like the NUANCE car
+/// (measured from its VN-100 drives), mounted square.
+pub fn demo_imu() -> crate::sim::ImuModel {
+    crate::sim::ImuModel {
+        vibration: crate::sim::VibrationSpec::builtin(DEMO_CAR),
+        ..crate::sim::ImuModel::clean(crate::sim::ImuErrors::mti300())
+    }
+}
+
+/// The measured source whose vibration the demo's car has.
+pub const DEMO_CAR: &str = "vn100";
+
 fn demo(a: DemoArgs) -> Result<()> {
     let scenario = crate::sim::urban_drive(a.duration, a.seed)?;
-    let drive = crate::sim::simulate(&scenario, 100.0, &crate::sim::ImuErrors::mti300(), a.seed)?;
+    let drive = crate::sim::simulate_imu(&scenario, 100.0, &demo_imu(), a.seed)?;
     let seq_dir = a.out.join("sim_urban");
     let mut seq = drive.to_sequence("sim_urban");
     seq.source = "sim".into();
     dataset::csv_format::write(&seq_dir, &seq)?;
     println!(
-        "simulated a {:.0} s urban drive ({} samples, MTi-300-class IMU errors) into {}",
+        "simulated a {:.0} s urban drive ({} samples, MTi-300-class IMU errors, the vibration of the {DEMO_CAR} car) into {}",
         a.duration,
         seq.imu.len(),
         seq_dir.display()
@@ -586,9 +604,9 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
     let mut enc = ImuEncoder::new(&db, &CodecConfig::default())?;
     write_all(&input, &imu_records(&mut enc, &seq.imu, iface)?)
         .with_context(|| format!("writing {}", input.display()))?;
-    // The shipped LSTM was trained on KITTI's and WID's IMUs; on the simulator's MTi-300-class
-    // IMU its lateral/vertical profiles do not transfer (models/README.md), so this row is far
-    // from the oracle row above: that gap is the detector's, the CAN path adds < 1 mm.
+    // The default detector has never seen this drive (the simulated training drives use
+    // other seeds); the gap to the oracle row above is the detector's, the CAN path adds
+    // < 1 mm.
     let mut cfg = crate::config::Config::default();
     cfg.detector.kind = a.detector;
     cfg.daemon.state_file = a.out.join("state.json");
@@ -615,9 +633,11 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
     )?;
     let mut dec = NavDecoder::new(&db)?;
     let mut traj = Vec::new();
+    let mut zv = Vec::new();
     let mut out = LogReader::open(&output, Policy::Strict)?;
     while let Some(r) = out.next_record()? {
         if let Some(rec) = dec.push(&r.frame) {
+            zv.push((rec.t, rec.flags.vel));
             if rec.running {
                 let (roll, pitch, yaw) = rec.roll_pitch_yaw();
                 let q = nalgebra::UnitQuaternion::from_euler_angles(roll, pitch, yaw);
@@ -646,6 +666,26 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
         ),
         None => println!("RINS-W via CAN: no output to score"),
     }
+    // What the detector made of the drive's stops, from the flags on CAN.
+    let truth_at = |t: f64| {
+        let k = drive.truth.partition_point(|s| s.t < t - 1e-6);
+        drive.truth.get(k).is_some_and(|s| s.flags.vel)
+    };
+    let times: Vec<f64> = zv.iter().map(|z| z.0).collect();
+    let truth: Vec<bool> = times.iter().map(|&t| truth_at(t)).collect();
+    let detected: Vec<bool> = zv.iter().map(|z| z.1).collect();
+    let m = eval::stops::match_stops(&times, &truth, &detected, 1.0, 0.3);
+    println!(
+        "detector ({:?}) on the drive's {} stops of ≥ 1 s: {} found, {} missed",
+        cfg.detector.kind,
+        m.stops,
+        m.found,
+        m.missed()
+    );
+    println!(
+        "detector ({:?}) while moving: {} false stops of ≥ 0.3 s, {:.1} s in all",
+        cfg.detector.kind, m.false_stops, m.false_s
+    );
     let gt: Vec<_> = seq.gt.iter().map(|g| g.p).collect();
     let pts: Vec<_> = traj.iter().map(|p| p.p).collect();
     let plot_path = a.out.join("sim_urban_can.png");

@@ -7,8 +7,7 @@ use crate::dataset::{self, Sequence};
 use crate::detector::amvd::{default_gammas, grid_search, DEFAULT_WINDOWS};
 use crate::detector::lstm::{LstmDetector, Model};
 use crate::detector::score::{
-    best_precision, fixed3, format_table, score_all, sweep_thresholds, Confusion, DetectorRow,
-    Profile, Truth,
+    best_precision, fixed3, format_table, sweep_thresholds, Confusion, DetectorRow, Profile, Truth,
 };
 use anyhow::{Context, Result};
 use clap::Args;
@@ -36,6 +35,60 @@ pub struct DetectorEvalArgs {
     pub sweep: bool,
 }
 
+#[derive(Args, Debug)]
+pub struct FeaturesArgs {
+    /// A sequence folder.
+    pub sequence: PathBuf,
+    /// Output CSV: one row per 0.1 s block, the invariant inputs (src/detector/invariant.rs)
+    /// and the truth's z_vel at the block's last sample (-1 where the truth does not cover it).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `rinsw features`: what the invariant detector reads on a drive, block by block, with the
+/// at-rest reference the pipeline gives it (its first still window).
+pub fn features_cmd(a: FeaturesArgs) -> Result<()> {
+    use crate::detector::features::{run_front_end, FrontEnd, InputKind};
+    use crate::detector::invariant::NAMES;
+    let seq = dataset::load(&a.sequence)?;
+    let cfg = LabelConfig::for_sequence(&seq);
+    let labels = crate::dataset::labels::ground_truth_labels(&seq, &cfg);
+    let covered = crate::dataset::labels::labelled(&seq, &cfg);
+    let refs = crate::detector::train::reference_schedule(&seq.imu);
+    let mut fe = FrontEnd::new(InputKind::Invariant, 10, 0);
+    let (feats, ends) = run_front_end(&mut fe, &seq.imu, &refs);
+    let mut out = String::from("t,z_vel");
+    for n in NAMES {
+        out += &format!(",{n}");
+    }
+    out.push('\n');
+    for (f, &i) in feats.iter().zip(&ends) {
+        let z = if covered[i] {
+            i32::from(labels.flags[i].vel)
+        } else {
+            -1
+        };
+        out += &format!("{:.3},{z}", seq.imu[i].t);
+        for v in &f[..NAMES.len()] {
+            out += &format!(",{v:.4}");
+        }
+        out.push('\n');
+    }
+    std::fs::write(&a.out, out).with_context(|| format!("writing {}", a.out.display()))?;
+    println!(
+        "{}: {} blocks, at-rest reference from t = {}; wrote {}",
+        seq.name,
+        feats.len(),
+        refs.first()
+            .map_or("(none: no still window)".into(), |(i, _)| format!(
+                "{:.1} s",
+                seq.imu[*i].t
+            )),
+        a.out.display()
+    );
+    Ok(())
+}
+
 /// Recalls at which `--sweep` reports the best precision.
 const SWEEP_RECALLS: [f64; 4] = [0.5, 0.7, 0.8, 0.9];
 
@@ -46,7 +99,9 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
         .unwrap_or_else(crate::replay::default_model_path);
     let model = Model::load(&model_path)?;
     let thresholds = a.thresholds.unwrap_or(model.net.cfg.thresholds);
-    let mut det = LstmDetector::new(model)?;
+    let subsample = model.net.cfg.subsample;
+    let invariant = !model.net.cfg.inputs.is_raw();
+    drop(model);
 
     let mut seqs: Vec<Sequence> = Vec::new();
     for d in &a.sequences {
@@ -64,32 +119,9 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
         .map(|s| Truth::of(s, &LabelConfig::for_sequence(s)))
         .collect();
 
-    let mut lstm = [Confusion::default(); 4];
-    // Per profile, (threshold, confusion) at each threshold of the sweep (empty without one).
-    let grid = if a.sweep {
-        sweep_thresholds()
-    } else {
-        Vec::new()
-    };
-    let mut swept: [Vec<(f32, Confusion)>; 4] =
-        std::array::from_fn(|_| grid.iter().map(|&t| (t, Confusion::default())).collect());
-    // The truth taken at the LSTM's rate and held: what the block rate alone costs.
-    let block = det.config().subsample;
-    let mut bound = [Confusion::default(); 4];
-    for (s, t) in seqs.iter().zip(&truths) {
-        let scores = score_all(&mut det, &s.imu);
-        let pred: Vec<_> = scores.iter().map(|x| thresholds.flags(x)).collect();
-        let held = t.held(block);
-        for p in Profile::ALL {
-            lstm[p.index()] += t.confusion(&pred, p);
-            bound[p.index()] += t.confusion(&held, p);
-            if a.sweep {
-                for (acc, c) in swept[p.index()].iter_mut().zip(t.sweep(&scores, p, &grid)) {
-                    acc.1 += c;
-                }
-            }
-        }
-    }
+    let ev = evaluate_model(&model_path, &seqs, &truths, thresholds, a.sweep)?;
+    let (lstm, bound, swept) = (ev.lstm, ev.held, ev.sweeps);
+    let block = subsample;
     // The sweeps of the profiles the drives can label.
     let sweeps: Vec<(Profile, Vec<(f32, Confusion)>)> = Profile::ALL
         .into_iter()
@@ -115,7 +147,11 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
             confusion: lstm[p.index()],
         });
         rows.push(DetectorRow {
-            name: format!("truth held per {block} samples"),
+            name: if invariant {
+                "truth held per 0.1 s block".to_string()
+            } else {
+                format!("truth held per {block} samples")
+            },
             profile: p,
             confusion: bound[p.index()],
         });
@@ -171,6 +207,68 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The LSTM's confusions over some drives, scored inside the pipeline.
+pub struct ModelEvaluation {
+    /// At the given thresholds, per profile.
+    pub lstm: [Confusion; 4],
+    /// The truth held per 0.1 s block (per `subsample` samples for raw models).
+    pub held: [Confusion; 4],
+    /// Per profile, (threshold, confusion) at every threshold of [`sweep_thresholds`]
+    /// (empty without a sweep).
+    pub sweeps: [Vec<(f32, Confusion)>; 4],
+}
+
+/// Score the model at `model_path` on `seqs` (with their `truths`) as the daemon runs it.
+pub fn evaluate_model(
+    model_path: &std::path::Path,
+    seqs: &[Sequence],
+    truths: &[Truth],
+    thresholds: crate::detector::Thresholds,
+    sweep: bool,
+) -> Result<ModelEvaluation> {
+    let cfg = Model::load(model_path)?.net.cfg;
+    let invariant = !cfg.inputs.is_raw();
+    let grid = if sweep {
+        sweep_thresholds()
+    } else {
+        Vec::new()
+    };
+    let mut ev = ModelEvaluation {
+        lstm: [Confusion::default(); 4],
+        held: [Confusion::default(); 4],
+        sweeps: std::array::from_fn(|_| grid.iter().map(|&t| (t, Confusion::default())).collect()),
+    };
+    for (s, t) in seqs.iter().zip(truths) {
+        // Inside the pipeline, as the daemon runs it (the invariant inputs read the at-rest
+        // reference the pipeline gives).
+        let det = LstmDetector::new(Model::load(model_path)?)?;
+        let scores = crate::replay::pipeline_scores(&s.imu, Box::new(det), thresholds);
+        let pred: Vec<_> = scores.iter().map(|x| thresholds.flags(x)).collect();
+        let block = if invariant {
+            // 0.1 s blocks at this drive's rate.
+            (0.1 * crate::detector::train::sample_rate(&s.imu))
+                .round()
+                .max(1.0) as usize
+        } else {
+            cfg.subsample
+        };
+        let held = t.held(block);
+        for p in Profile::ALL {
+            ev.lstm[p.index()] += t.confusion(&pred, p);
+            ev.held[p.index()] += t.confusion(&held, p);
+            if sweep {
+                for (acc, c) in ev.sweeps[p.index()]
+                    .iter_mut()
+                    .zip(t.sweep(&scores, p, &grid))
+                {
+                    acc.1 += c;
+                }
+            }
+        }
+    }
+    Ok(ev)
 }
 
 /// The `--sweep` table: one row per threshold, precision / recall per profile, then the best

@@ -1,6 +1,7 @@
 //! `rinsw train`: the detector's training command.
 
 use crate::dataset::{self, Sequence};
+use crate::detector::features::InputKind;
 use crate::detector::lstm::Arch;
 use crate::detector::train::{train, TrainConfig, TrainSeq};
 use crate::detector::Thresholds;
@@ -24,6 +25,36 @@ pub struct TrainArgs {
     pub seed: u64,
     #[arg(long, value_enum, default_value_t = Arch::Shared)]
     pub arch: Arch,
+    /// The network's inputs: `invariant` (ratios and physical quantities that hold across
+    /// IMUs, src/detector/invariant.rs) or `raw` (the six channels' block statistics: one
+    /// IMU's numbers, the models before 2026-12-15).
+    #[arg(long, default_value = "invariant")]
+    pub inputs: InputKind,
+    /// Invariant inputs: half the windows see up to this many seconds before them (the at-rest
+    /// reference of an earlier stop, as after a warm start).
+    #[arg(long, default_value_t = TrainConfig::default().burn_in_s)]
+    pub burn_in: f64,
+    /// Add this many simulated drives to the training data (src/sim/training.rs: random IMU
+    /// grade, rate, mounting and vehicle vibration).
+    #[arg(long, default_value_t = 0)]
+    pub sim: usize,
+    /// Add this many simulated drives to the validation data (other seeds than --sim's).
+    #[arg(long, default_value_t = 0)]
+    pub sim_val: usize,
+    /// Length of each simulated drive, s.
+    #[arg(long, default_value_t = 180.0)]
+    pub sim_seconds: f64,
+    /// Sources of the measured vibration the simulated vehicles draw from (leave out the IMU
+    /// you score on).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "comma2k19,kitti,vn100,wid"
+    )]
+    pub sim_spectra: Vec<String>,
+    /// Largest mounting rotation of a simulated IMU, degrees.
+    #[arg(long, default_value_t = 10.0)]
+    pub sim_mount_deg: f64,
     /// LSTM hidden size (paper: 250).
     #[arg(long, default_value_t = 64)]
     pub hidden: usize,
@@ -60,8 +91,16 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 1.0)]
     pub augment: f64,
     /// Time budget, minutes: training stops (keeping the best weights) when it is spent.
-    #[arg(long, default_value_t = 25.0)]
-    pub minutes: f64,
+    /// Default 25; 4 with --init-from.
+    #[arg(long)]
+    pub minutes: Option<f64>,
+    /// Fine-tune this model on the vehicle's own drives (labels from their gt.csv) instead of
+    /// training from scratch: its architecture, inputs and normalisation are kept (the
+    /// architecture flags are ignored), the learning rate starts at a third, and its own
+    /// validation loss is the one to beat, so a fine-tuning that does not help gives back
+    /// the model unchanged.
+    #[arg(long)]
+    pub init_from: Option<PathBuf>,
     /// Loss weight per profile: vel,ang,lat,up.
     #[arg(long, value_delimiter = ',', default_values_t = [1.0f32, 1.0, 1.0, 1.0])]
     pub profile_weight: Vec<f32>,
@@ -151,8 +190,17 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         val.len(),
         names(&val)
     );
+    let sim = SimData {
+        drives: a.sim,
+        val_drives: a.sim_val,
+        seconds: a.sim_seconds,
+        spectra: a.sim_spectra.clone(),
+        mount_deg: a.sim_mount_deg,
+    };
     let cfg = TrainConfig {
         seed: a.seed,
+        inputs: a.inputs,
+        burn_in_s: a.burn_in,
         arch: a.arch,
         hidden: a.hidden,
         subsample: a.subsample,
@@ -162,7 +210,9 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         max_epochs: a.max_epochs,
         min_epochs: a.min_epochs,
         batches_per_epoch: a.batches_per_epoch,
-        max_minutes: a.minutes,
+        max_minutes: a
+            .minutes
+            .unwrap_or(if a.init_from.is_some() { 4.0 } else { 25.0 }),
         profile_weight,
         boundary_weight: a.boundary_weight,
         boundary_s: a.boundary_s,
@@ -182,6 +232,95 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         },
         ..cfg
     };
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let start = match &a.init_from {
+        Some(p) => {
+            let m = crate::detector::lstm::Model::load(p)?;
+            eprintln!(
+                "fine-tuning {} ({:?} inputs, hidden {}), {:.0} min at most",
+                p.display(),
+                m.net.cfg.inputs,
+                m.net.cfg.hidden,
+                cfg.max_minutes
+            );
+            Some(m)
+        }
+        None => None,
+    };
+    let cfg = if start.is_some() {
+        TrainConfig {
+            lr: cfg.lr / 3.0,
+            ..cfg
+        }
+    } else {
+        cfg
+    };
+    fit_and_save(
+        start,
+        data,
+        val,
+        &sim,
+        &cfg,
+        a.calibrate_precision,
+        &a.out,
+        &command,
+    )?;
+    Ok(())
+}
+
+/// Simulated drives to add to the training and validation data (src/sim/training.rs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimData {
+    pub drives: usize,
+    pub val_drives: usize,
+    pub seconds: f64,
+    /// Sources of the measured vibration the simulated vehicles draw from.
+    pub spectra: Vec<String>,
+    pub mount_deg: f64,
+}
+
+impl SimData {
+    fn make(&self, drives: usize, seed: u64) -> Result<Vec<Sequence>> {
+        let (sims, notes) =
+            crate::sim::training::training_drives(&crate::sim::training::TrainingSims {
+                drives,
+                seconds: self.seconds,
+                seed,
+                sources: self.spectra.clone(),
+                max_mount_deg: self.mount_deg,
+            })?;
+        for n in &notes {
+            eprintln!("  {n}");
+        }
+        Ok(sims)
+    }
+}
+
+/// Train on `data` (plus `sim`'s drives), stop early on `val` (plus its validation drives),
+/// choose the thresholds (`calibrate` > 0: for that validation precision; else the paper's),
+/// record how the model was made in its metadata and save it at `out`.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_and_save(
+    start: Option<crate::detector::lstm::Model>,
+    mut data: Vec<Sequence>,
+    mut val: Vec<Sequence>,
+    sim: &SimData,
+    cfg: &TrainConfig,
+    calibrate: f64,
+    out: &std::path::Path,
+    command: &str,
+) -> Result<crate::detector::train::TrainReport> {
+    data.extend(sim.make(sim.drives, cfg.seed)?);
+    // Validation drives from a seed the training drives never use.
+    val.extend(
+        sim.make(sim.val_drives, cfg.seed.wrapping_add(0x7661_6c00))?
+            .into_iter()
+            .map(|mut s| {
+                s.name = format!("val-{}", s.name);
+                s
+            }),
+    );
+    let names = |s: &[Sequence]| s.iter().map(|q| q.name.clone()).collect::<Vec<_>>();
     let tr: Vec<TrainSeq> = data.iter().map(TrainSeq::from_sequence).collect();
     let va: Vec<TrainSeq> = val.iter().map(TrainSeq::from_sequence).collect();
     let pb = ProgressBar::new((cfg.max_epochs * cfg.batches_per_epoch) as u64);
@@ -190,38 +329,40 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let last_val = std::cell::Cell::new(f64::NAN);
-    let (mut model, report) = train(
-        &tr,
-        &va,
-        &cfg,
-        Thresholds::default(),
-        &mut |e, b, l| {
-            pb.inc(1);
-            pb.set_message(format!(
-                "epoch {e} batch {b} loss {l:.4} val {:.4}",
-                last_val.get()
-            ));
-        },
-        &mut |r| {
-            last_val.set(r.val_loss);
-            let line = format!(
-                "epoch {:>3}  train {:.4}  val {:.4}  lr {:.1e}  {:.0} s{}",
-                r.epoch,
-                r.train_loss,
-                r.val_loss,
-                r.lr,
-                r.elapsed_s,
-                if r.best { "  *" } else { "" }
-            );
-            pb.suspend(|| eprintln!("{line}"));
-        },
-    )?;
+    let base = start
+        .as_ref()
+        .map_or(Thresholds::default(), |m| m.net.cfg.thresholds);
+    let mut on_batch = |e: usize, b: usize, l: f64| {
+        pb.inc(1);
+        pb.set_message(format!(
+            "epoch {e} batch {b} loss {l:.4} val {:.4}",
+            last_val.get()
+        ));
+    };
+    let mut on_epoch = |r: &crate::detector::train::EpochReport| {
+        last_val.set(r.val_loss);
+        let line = format!(
+            "epoch {:>3}  train {:.4}  val {:.4}  lr {:.1e}  {:.0} s{}",
+            r.epoch,
+            r.train_loss,
+            r.val_loss,
+            r.lr,
+            r.elapsed_s,
+            if r.best { "  *" } else { "" }
+        );
+        pb.suspend(|| eprintln!("{line}"));
+    };
+    let (mut model, report) = match start {
+        Some(m) => {
+            crate::detector::train::fine_tune(m, &tr, &va, cfg, &mut on_batch, &mut on_epoch)?
+        }
+        None => train(&tr, &va, cfg, base, &mut on_batch, &mut on_epoch)?,
+    };
     pb.finish_and_clear();
-    let paper = Thresholds::default();
-    let (thresholds, val_pr) = if a.calibrate_precision > 0.0 {
-        crate::detector::train::calibrate_thresholds(&model, &va, a.calibrate_precision, paper)?
+    let (thresholds, val_pr) = if calibrate > 0.0 {
+        crate::detector::train::calibrate_thresholds(&model, &va, calibrate, base)?
     } else {
-        (paper, [(f64::NAN, f64::NAN); 2])
+        (base, [(f64::NAN, f64::NAN); 2])
     };
     model.net.cfg.thresholds = thresholds;
     eprintln!(
@@ -229,10 +370,11 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         thresholds.vel, val_pr[0].0, val_pr[0].1, thresholds.ang, val_pr[1].0, val_pr[1].1, thresholds.lat, thresholds.up
     );
     model.net.cfg.trained = serde_json::json!({
-        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "command": command,
         "train": names(&data),
         "validation": names(&val),
         "config": cfg,
+        "sim_spectra": sim.spectra,
         "best_epoch": report.best_epoch,
         "best_val_loss": report.best_val_loss,
         "stopped": report.stopped_because,
@@ -241,19 +383,19 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         "thresholds": thresholds,
         "validation_precision_recall_vel_ang": val_pr,
     });
-    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    model.save(&a.out)?;
+    model.save(out)?;
     println!(
         "best epoch {} (validation loss {:.4}), {}; {:.0} s; wrote {}",
         report.best_epoch,
         report.best_val_loss,
         report.stopped_because,
         report.elapsed_s,
-        a.out.display()
+        out.display()
     );
-    Ok(())
+    Ok(report)
 }
 
 #[cfg(test)]

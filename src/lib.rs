@@ -10,6 +10,7 @@ pub mod can;
 pub mod cli;
 pub mod cli_can;
 pub mod cli_detector;
+pub mod cli_loio;
 pub mod cli_run;
 pub mod cli_sim;
 pub mod cli_train;

@@ -4,7 +4,10 @@ fn main() {
     let cli = rinsw::cli::Cli::parse();
     // Streaming inference is a chain of tiny matrix products: one thread is ~6x faster per
     // step than two here. Training keeps rayon's default. Set before candle starts rayon.
-    let training = matches!(cli.command, rinsw::cli::Command::Train(_));
+    let training = matches!(
+        cli.command,
+        rinsw::cli::Command::Train(_) | rinsw::cli::Command::Loio(_)
+    );
     if !training && std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }

@@ -156,13 +156,11 @@ pub struct NavOutput {
 pub struct StopSearch {
     /// Windows of `min_stop_s` the static test judged.
     pub windows: u64,
-    /// Windows it found still (the first initialises; later ones may refresh the reference).
+    /// Windows it found still (the first of a session initialises and sets the reference).
     pub still: u64,
     /// The stillest window judged: its statistic (max log₁₀ R) and its end time.
     pub best_log_ratio: f64,
     pub best_t: f64,
-    /// Times the at-rest reference was refreshed at a confident stop.
-    pub refreshes: u64,
 }
 
 impl StopSearch {
@@ -192,9 +190,10 @@ pub struct Pipeline {
     counters: Counters,
     alignment: Option<Alignment>,
     reference: Option<RestSignature>,
+    /// The reference was measured in this session (since construction or the last restart
+    /// of initialisation), not carried over from a state file.
+    reference_measured: bool,
     search: StopSearch,
-    /// Since when the detector has flagged zero velocity without a break (None: not now).
-    vel_since: Option<f64>,
 }
 
 impl Pipeline {
@@ -209,15 +208,16 @@ impl Pipeline {
             counters: Counters::default(),
             alignment: None,
             reference: None,
+            reference_measured: false,
             search: StopSearch {
                 best_log_ratio: f64::INFINITY,
                 ..StopSearch::default()
             },
-            vel_since: None,
         }
     }
 
-    /// Start with a known at-rest reference (a warm start: the state file keeps it).
+    /// Start with a known at-rest reference (a warm start: the state file keeps it). It holds
+    /// until the first still window of this session replaces it.
     pub fn with_reference(mut self, reference: RestSignature) -> Self {
         self.set_reference(reference);
         self
@@ -228,8 +228,11 @@ impl Pipeline {
         self.reference = Some(r);
     }
 
-    /// The vehicle's at-rest reference: from the stop the filter initialised on (or the state
-    /// file), refreshed at each confident stop.
+    /// The vehicle's at-rest reference: the first still window of this session (the stop the
+    /// filter initialised on, or, after a warm start, the first stop seen), until then the
+    /// state file's. It is not refreshed at later stops: the detector is trained with exactly
+    /// this rule (`detector::train::reference_schedule`), and a refresh that followed the
+    /// detector's own flags would feed its decisions back into its inputs.
     pub fn reference(&self) -> Option<&RestSignature> {
         self.reference.as_ref()
     }
@@ -277,11 +280,6 @@ impl Pipeline {
         let scores = self.detector.step(s);
         let flags = self.cfg.thresholds.flags(&scores);
         let mut update_rows = 0;
-        self.vel_since = if flags.vel {
-            self.vel_since.or(Some(s.t))
-        } else {
-            None
-        };
         let still = self.push_stop_finder(s);
 
         let z = self.measured(flags);
@@ -373,8 +371,7 @@ impl Pipeline {
         Ok(())
     }
 
-    /// Run the static test on the sample; refresh the reference at a confident stop (the
-    /// test finds the window still and the detector has flagged zero velocity all through it).
+    /// Run the static test on the sample; the session's first still window is the reference.
     fn push_stop_finder(&mut self, s: &ImuSample) -> Option<StillWindow> {
         let before = self.stops.judged();
         let w = self.stops.push(s);
@@ -388,10 +385,9 @@ impl Pipeline {
         }
         let w = w?;
         self.search.still += 1;
-        let confident = self.vel_since.is_some_and(|t0| t0 <= w.t_start);
-        if self.filter.is_some() && confident {
+        if !self.reference_measured {
             self.set_reference(RestSignature::from_window(&w));
-            self.search.refreshes += 1;
+            self.reference_measured = true;
         }
         Some(w)
     }
@@ -422,7 +418,6 @@ impl Pipeline {
                     let (x, p) = al.initial_state(yaw, position, &self.cfg.init);
                     self.filter = Some(Iekf::new(x, p, self.cfg.filter));
                     self.alignment = Some(al);
-                    self.set_reference(RestSignature::from_window(w));
                 }
             }
         }
@@ -448,7 +443,7 @@ impl Pipeline {
             self.counters.reinitialisations += 1;
         }
         self.stops.restart();
-        self.vel_since = None;
+        self.reference_measured = false;
         self.detector.reset();
     }
 }
@@ -541,18 +536,17 @@ mod tests {
         assert_eq!(p.reference().map(|r| r.t), Some(al.t_end));
     }
 
-    /// Flags zero velocity from `from` on, and records the references it is given.
-    struct StopsFrom {
-        from: f64,
+    /// Records the references it is given; detects nothing.
+    struct Recorder {
         seen: std::sync::Arc<std::sync::Mutex<Vec<f64>>>,
     }
 
-    impl Detector for StopsFrom {
+    impl Detector for Recorder {
         fn name(&self) -> &str {
             "test"
         }
-        fn step(&mut self, s: &ImuSample) -> Scores {
-            Scores(if s.t >= self.from { [1.0; 4] } else { [0.0; 4] })
+        fn step(&mut self, _s: &ImuSample) -> Scores {
+            Scores::default()
         }
         fn reset(&mut self) {}
         fn set_reference(&mut self, r: &RestSignature) {
@@ -561,42 +555,35 @@ mod tests {
     }
 
     #[test]
-    fn the_reference_comes_from_the_first_stop_and_is_refreshed_at_confident_stops() {
+    fn the_reference_is_the_first_still_window_of_the_session() {
         let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-        let det = StopsFrom {
-            from: 3.0,
-            seen: seen.clone(),
-        };
         let init = InitMode::Stop(InitPose::Fixed {
             yaw: 0.0,
             position: Vector3::zeros(),
         });
+        let det = Recorder { seen: seen.clone() };
         let mut p = Pipeline::new(PipelineConfig::default(), Box::new(det), init);
         for k in 0..600 {
             p.step(&rest(k as f64 * 0.01)).expect("valid");
         }
-        // Initialised at 1.5 s without any flag from the detector, then refreshed by every
-        // still window that the detector flagged all through (its flags start at 3 s).
+        // Initialised at 1.5 s; the many still windows after it change nothing.
         let al = p.alignment().copied().expect("initialised");
         assert!((al.t_end - 1.5).abs() < 0.011, "{}", al.t_end);
+        assert!(p.stop_search().still > 10);
+        assert_eq!(*seen.lock().expect("not poisoned"), vec![al.t_end]);
+        // After a long gap the filter re-initialises, and the new session measures again.
+        for k in 0..300 {
+            p.step(&rest(100.0 + k as f64 * 0.01)).expect("valid");
+        }
         let seen = seen.lock().expect("not poisoned").clone();
-        assert_eq!(seen.first().copied(), Some(al.t_end));
-        assert!(seen.len() > 2, "{seen:?}");
-        assert!(
-            seen[1..].iter().all(|&t| t >= 4.5 - 1e-9),
-            "refreshed before a window was flagged all through: {seen:?}"
-        );
-        assert_eq!(p.stop_search().refreshes as usize, seen.len() - 1);
-        assert_eq!(p.reference().map(|r| r.t), seen.last().copied());
+        assert_eq!(seen.len(), 2, "{seen:?}");
+        assert!((seen[1] - 101.5).abs() < 0.011, "{seen:?}");
     }
 
     #[test]
-    fn a_known_reference_reaches_the_detector_before_the_first_sample() {
+    fn a_saved_reference_reaches_the_detector_first_and_holds_until_a_stop_is_seen() {
         let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-        let det = StopsFrom {
-            from: f64::INFINITY,
-            seen: seen.clone(),
-        };
+        let det = Recorder { seen: seen.clone() };
         let w = {
             let mut f = StopFinder::new(InitConfig::default().still(), 1.5);
             (0..200).find_map(|k| f.push(&rest(k as f64 * 0.01)))

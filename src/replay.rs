@@ -244,6 +244,37 @@ pub fn init_pose_table(gt: &[GtSample]) -> Vec<(f64, f64, Vector3<f64>)> {
     rows
 }
 
+/// The scores `detector` gives over `imu` inside the pipeline, as the daemon runs it: the
+/// static test initialises the filter and hands the detector the vehicle's at-rest
+/// reference, refreshed at confident stops (the detector's own flags at `thresholds`). One
+/// per sample (a refused sample repeats the previous scores). Offline scoring must use this,
+/// not the detector alone: the invariant inputs read the reference.
+pub fn pipeline_scores(
+    imu: &[crate::nav::imu::ImuSample],
+    detector: Box<dyn Detector>,
+    thresholds: Thresholds,
+) -> Vec<crate::detector::Scores> {
+    let cfg = PipelineConfig {
+        thresholds,
+        pure_integration: true,
+        ..PipelineConfig::default()
+    };
+    let init = InitMode::Stop(InitPose::Fixed {
+        yaw: 0.0,
+        position: Vector3::zeros(),
+    });
+    let mut p = Pipeline::new(cfg, detector, init);
+    let mut last = crate::detector::Scores::default();
+    imu.iter()
+        .map(|s| {
+            if let Ok(o) = p.step(s) {
+                last = o.scores;
+            }
+            last
+        })
+        .collect()
+}
+
 /// Run one method over a sequence.
 pub fn run(
     seq: &Sequence,

@@ -602,6 +602,37 @@ pub fn grid_table(
     windows: &[usize],
     gammas: &[f64],
 ) -> Vec<GridPoint> {
+    grid_table_in(
+        data,
+        profile,
+        statistic,
+        alignment,
+        windows,
+        WindowUnit::Samples,
+        gammas,
+    )
+}
+
+/// What the windows of a grid count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WindowUnit {
+    /// Samples, as Skog and the paper give W.
+    Samples,
+    /// Tenths of a second, turned into samples at each drive's own rate: the unit in which a
+    /// window tuned on one IMU means the same on another that samples at another rate.
+    Tenths,
+}
+
+/// [`grid_table`] with windows in `unit`; the points' `config.window` is in that unit.
+pub fn grid_table_in(
+    data: &[(&Sequence, &Truth)],
+    profile: Profile,
+    statistic: Statistic,
+    alignment: Alignment,
+    windows: &[usize],
+    unit: WindowUnit,
+    gammas: &[f64],
+) -> Vec<GridPoint> {
     let mut gammas: Vec<f64> = gammas
         .iter()
         .copied()
@@ -611,7 +642,17 @@ pub fn grid_table(
     gammas.dedup();
     let mut out = Vec::with_capacity(windows.len() * gammas.len());
     for &window in windows {
-        if window < statistic.min_window() {
+        let samples_of = |seq: &Sequence| match unit {
+            WindowUnit::Samples => window,
+            WindowUnit::Tenths => {
+                let rate = match (seq.imu.first(), seq.imu.last()) {
+                    (Some(a), Some(b)) if b.t > a.t => (seq.imu.len() - 1) as f64 / (b.t - a.t),
+                    _ => 100.0,
+                };
+                (window as f64 * 0.1 * rate).round() as usize
+            }
+        };
+        if unit == WindowUnit::Samples && window < statistic.min_window() {
             continue;
         }
         // bins[j] = (positives, negatives) first detected at gammas[j]; j = len: never.
@@ -632,7 +673,7 @@ pub fn grid_table(
             let t = moving_statistic(
                 &seq.imu,
                 statistic,
-                window,
+                samples_of(seq).max(statistic.min_window()),
                 1.0,
                 alignment,
                 DEFAULT_MAX_GAP_S,

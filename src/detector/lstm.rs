@@ -15,10 +15,12 @@
 //! normalisation, the thresholds and how the model was trained.
 
 use super::features::{
-    feature_count, BlockAccumulator, Features, Normalisation, MAX_SPREAD_BLOCKS,
+    feature_count, Features, FrontEnd, InputKind, Normalisation, MAX_SPREAD_BLOCKS,
 };
+use super::invariant::INVARIANT_FEATURES;
 use super::{Detector, Scores, Thresholds};
 use crate::nav::imu::ImuSample;
+use crate::nav::still::RestSignature;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::rnn::{LSTMConfig, LSTMState, LSTM, RNN};
 use candle_nn::{Linear, Module, VarBuilder, VarMap};
@@ -56,7 +58,12 @@ pub struct ModelConfig {
     pub layers: usize,
     /// Hidden width of each head's MLP.
     pub head_hidden: usize,
-    /// IMU samples per recurrent step.
+    /// Which inputs: the raw channels (one IMU's numbers) or the invariant set. Absent from
+    /// files written before the invariant set existed (raw), and not written when raw.
+    #[serde(default, skip_serializing_if = "InputKind::is_raw")]
+    pub inputs: InputKind,
+    /// IMU samples per recurrent step (raw inputs; the invariant inputs step every 0.1 s of
+    /// samples whatever the rate).
     pub subsample: usize,
     /// Blocks of the trailing spread input (0 = none: the base features only). Absent from
     /// files written before it existed, and not written when 0, so those files stay as they are.
@@ -76,7 +83,15 @@ fn is_zero(n: &usize) -> bool {
 impl ModelConfig {
     /// Number of input features of the network.
     pub fn features(&self) -> usize {
-        feature_count(self.spread_blocks)
+        match self.inputs {
+            InputKind::Raw => feature_count(self.spread_blocks),
+            InputKind::Invariant => INVARIANT_FEATURES,
+        }
+    }
+
+    /// A fresh streaming front end for these inputs.
+    pub fn front_end(&self) -> FrontEnd {
+        FrontEnd::new(self.inputs, self.subsample, self.spread_blocks)
     }
 }
 
@@ -374,7 +389,7 @@ pub fn lock_vars(
 pub struct LstmDetector {
     cfg: ModelConfig,
     net: stream::StreamNet,
-    block: BlockAccumulator,
+    front: FrontEnd,
     scores: Scores,
 }
 
@@ -386,11 +401,11 @@ impl LstmDetector {
     /// With the streaming weights stored as `storage` says ([`StreamWeights`]).
     pub fn with_weights(model: Model, storage: StreamWeights) -> Result<Self, ModelError> {
         let net = stream::StreamNet::with_weights(&model, storage)?;
-        let block = BlockAccumulator::new(model.net.cfg.subsample, model.net.cfg.spread_blocks);
+        let front = model.net.cfg.front_end();
         Ok(Self {
             cfg: model.net.cfg,
             net,
-            block,
+            front,
             scores: Scores::default(),
         })
     }
@@ -410,7 +425,7 @@ impl Detector for LstmDetector {
     }
 
     fn step(&mut self, s: &ImuSample) -> Scores {
-        if let Some(f) = self.block.push(s) {
+        if let Some(f) = self.front.push(s) {
             let x = self.cfg.normalisation.apply(&f);
             self.scores = Scores(self.net.step(&x).map(sigmoid));
         }
@@ -419,8 +434,12 @@ impl Detector for LstmDetector {
 
     fn reset(&mut self) {
         self.net.reset();
-        self.block.reset();
+        self.front.reset();
         self.scores = Scores::default();
+    }
+
+    fn set_reference(&mut self, r: &RestSignature) {
+        self.front.set_reference(r);
     }
 }
 

@@ -7,6 +7,7 @@
 
 pub mod amvd;
 pub mod features;
+pub mod invariant;
 pub mod lstm;
 pub mod oracle;
 pub mod score;

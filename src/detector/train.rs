@@ -28,15 +28,18 @@
 //!   mirror of half the windows (`mirror`) and a random gain on the vibration (`vibration`).
 
 use super::features::{
-    feature_count, sequence_features, Features, Normalisation, BASE_FEATURES, MAX_FEATURES,
+    feature_count, run_front_end, Features, InputKind, Normalisation, BASE_FEATURES, MAX_FEATURES,
     STD_FLOOR,
 };
+use super::invariant::{INVARIANT_FEATURES, STEP_S};
 use super::lstm::{lock_vars, Arch, Model, ModelConfig, ModelError};
 use super::Thresholds;
 use crate::dataset::labels::{ground_truth_labels, labelled, long_stops, LabelConfig};
 use crate::dataset::Sequence;
 use crate::nav::imu::{ImuSample, MotionFlags};
+use crate::nav::init::InitConfig;
 use crate::nav::lie::So3;
+use crate::nav::still::{RestSignature, StopFinder};
 use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use nalgebra::Vector3;
@@ -99,6 +102,14 @@ impl Default for Augment {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
     pub seed: u64,
+    /// Which inputs the network reads (see [`super::invariant`]).
+    #[serde(default)]
+    pub inputs: InputKind,
+    /// Invariant inputs: with probability ½ a window's inputs are computed from up to this
+    /// many seconds before it (no loss there), so that it starts with the at-rest reference
+    /// of an earlier stop, as after a warm start; the recurrent state still starts at zero.
+    #[serde(default)]
+    pub burn_in_s: f64,
     pub arch: Arch,
     pub hidden: usize,
     pub head_hidden: usize,
@@ -134,6 +145,8 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             seed: 1,
+            inputs: InputKind::Invariant,
+            burn_in_s: 60.0,
             arch: Arch::Shared,
             hidden: 64,
             head_hidden: 32,
@@ -161,6 +174,10 @@ impl Default for TrainConfig {
 /// One drive prepared for training: raw samples, per-sample targets and masks, stop starts.
 pub struct TrainSeq {
     pub name: String,
+    /// The drive's source (`kitti`, `wid`, `vn100`, `sim`...).
+    pub source: String,
+    /// Mean sample rate, Hz.
+    pub rate: f64,
     pub imu: Vec<ImuSample>,
     pub flags: Vec<MotionFlags>,
     /// Per sample and profile: is there a label.
@@ -195,6 +212,8 @@ impl TrainSeq {
             .collect();
         Self {
             name: seq.name.clone(),
+            source: seq.source.clone(),
+            rate: sample_rate(&seq.imu),
             imu: seq.imu.clone(),
             flags: labels.flags,
             mask,
@@ -202,6 +221,30 @@ impl TrainSeq {
             vel_changes,
         }
     }
+}
+
+/// Mean sample rate of `imu`, Hz (100 when it cannot be told).
+pub fn sample_rate(imu: &[ImuSample]) -> f64 {
+    match (imu.first(), imu.last()) {
+        (Some(a), Some(b)) if b.t > a.t => (imu.len() as f64 - 1.0) / (b.t - a.t),
+        _ => 100.0,
+    }
+}
+
+/// The at-rest reference the pipeline gives the detector over `imu`: the first still window
+/// of the static test (`nav::still`, default settings), as (index of the sample completing
+/// it, signature); none if the test never passes. The pipeline does not refresh it at later
+/// stops, and neither does training: a reference refreshed at labelled stops tells the
+/// network where the labels are (a refreshed spread reads exactly "as now"), which the live
+/// detector, refreshing on its own flags, could never know.
+pub fn reference_schedule(imu: &[ImuSample]) -> Vec<(usize, RestSignature)> {
+    let init = InitConfig::default();
+    let mut finder = StopFinder::new(init.still(), init.min_stop_s);
+    imu.iter()
+        .enumerate()
+        .find_map(|(i, s)| finder.push(s).map(|w| (i, RestSignature::from_window(&w))))
+        .into_iter()
+        .collect()
 }
 
 /// A training window turned into model inputs: normalised features, targets, mask.
@@ -221,22 +264,26 @@ fn targets(flags: MotionFlags) -> [f32; 4] {
 struct LossWeights {
     profile: [f32; 4],
     boundary: f32,
-    /// `boundary_s` in samples.
-    boundary_n: usize,
+    boundary_s: f64,
+    /// The rate that turns `boundary_s` into samples: the first drive's for raw inputs (as
+    /// trained before multi-rate data), each drive's own (`None`) for invariant inputs.
+    rate: Option<f64>,
 }
 
 impl LossWeights {
     const PLAIN: Self = Self {
         profile: [1.0; 4],
         boundary: 1.0,
-        boundary_n: 0,
+        boundary_s: 0.0,
+        rate: None,
     };
 
-    fn of(cfg: &TrainConfig, rate: f64) -> Self {
+    fn of(cfg: &TrainConfig, rate: Option<f64>) -> Self {
         Self {
             profile: cfg.profile_weight,
             boundary: cfg.boundary_weight,
-            boundary_n: (cfg.boundary_s.max(0.0) * rate) as usize,
+            boundary_s: cfg.boundary_s.max(0.0),
+            rate,
         }
     }
 
@@ -246,9 +293,10 @@ impl LossWeights {
         for (w, p) in w.iter_mut().zip(self.profile) {
             *w *= p;
         }
-        if self.boundary != 1.0 && self.boundary_n > 0 {
+        let boundary_n = (self.boundary_s * self.rate.unwrap_or(seq.rate)) as usize;
+        if self.boundary != 1.0 && boundary_n > 0 {
             let k = seq.vel_changes.partition_point(|&c| c <= i);
-            let near = |c: usize| c.abs_diff(i) <= self.boundary_n;
+            let near = |c: usize| c.abs_diff(i) <= boundary_n;
             let close = (k > 0 && near(seq.vel_changes[k - 1]))
                 || seq.vel_changes.get(k).is_some_and(|&c| near(c));
             if close {
@@ -277,16 +325,22 @@ fn window_start(seq: &TrainSeq, win: usize, min_win: usize, rng: &mut StdRng) ->
     rng.random_range(0..n.saturating_sub(room).max(1))
 }
 
+/// The model inputs of samples `start..start + len` of `seq` (cut at its end), augmented
+/// when `aug` is given. Invariant inputs may be computed from `burn` samples earlier (the
+/// front end and the static test run over them; the window's blocks are the ones kept).
 fn window(
     seq: &TrainSeq,
     start: usize,
     len: usize,
+    burn: usize,
     cfg: &ModelConfig,
     weights: &LossWeights,
     aug: Option<(&Augment, &mut StdRng)>,
 ) -> Window {
+    let burn = burn.min(start);
+    let from = start - burn;
     let end = (start + len).min(seq.imu.len());
-    let mut imu: Vec<ImuSample> = seq.imu[start..end].to_vec();
+    let mut imu: Vec<ImuSample> = seq.imu[from..end].to_vec();
     let mut gains = None;
     let mut reversed = false;
     if let Some((a, rng)) = aug {
@@ -316,7 +370,7 @@ fn window(
         let rot = So3::exp(&(axis.normalize() * angle));
         let mirror = a.mirror && rng.random::<bool>();
         // Drawn only when enabled, so runs without it keep their random stream.
-        reversed = a.reverse && rng.random::<bool>();
+        reversed = a.reverse && burn == 0 && rng.random::<bool>();
         if reversed {
             reverse_in_time(&mut imu);
         }
@@ -329,10 +383,19 @@ fn window(
             s.acc = rot * s.acc + ba + n3(rng, sa);
         }
     }
-    let (mut feats, ends) = sequence_features(&imu, cfg.subsample, cfg.spread_blocks);
     // The drive's sample behind window sample i.
     let n = imu.len();
-    let source = |i: usize| start + if reversed { n - 1 - i } else { i };
+    let source = |i: usize| from + if reversed { n - 1 - i } else { i };
+    let references = match cfg.inputs {
+        InputKind::Raw => Vec::new(),
+        InputKind::Invariant => reference_schedule(&imu),
+    };
+    let mut fe = cfg.front_end();
+    let (mut feats, mut ends) = run_front_end(&mut fe, &imu, &references);
+    // Keep the blocks that end inside the window proper.
+    let keep = ends.partition_point(|&i| i < burn);
+    feats.drain(..keep);
+    ends.drain(..keep);
     if let Some(gain) = gains {
         for f in &mut feats {
             scale_spread(f, &gain, cfg.features());
@@ -444,39 +507,54 @@ fn weighted_validation_loss(
     let cfg = &model.net.cfg;
     let (mut sum, mut n) = (0.0, 0.0);
     for s in val {
-        let w = window(s, 0, s.imu.len(), cfg, weights, None);
-        if w.x.is_empty() {
-            continue;
-        }
-        let steps = w.x.len();
-        let (x, y, m) = stack(&[w], steps, cfg.features())?;
-        let logits = model.net.forward(&x, &mut |t| Ok(t.clone()))?;
-        let count = m.sum_all()?.to_scalar::<f32>()? as f64;
-        if count > 0.0 {
-            sum += masked_bce(&logits, &y, &m)?.to_scalar::<f32>()? as f64 * count;
-            n += count;
+        let w = window(s, 0, s.imu.len(), 0, cfg, weights, None);
+        for ((l, y), m) in stream_logits(model, &w.x)?.iter().zip(&w.y).zip(&w.m) {
+            for k in 0..4 {
+                let (x, y, m) = (f64::from(l[k]), f64::from(y[k]), f64::from(m[k]));
+                sum += m * (x.max(0.0) - x * y + (-x.abs()).exp().ln_1p());
+                n += m;
+            }
         }
     }
     Ok(if n > 0.0 { sum / n } else { f64::NAN })
 }
 
-/// The configuration of the network `cfg` trains, its input normalisation fitted on `data`.
+/// The four logits at each of `x` (normalised inputs from a zero state), by the streaming
+/// step: a whole-drive forward through candle would build a graph as deep as the drive
+/// (12 690 steps for a 21-minute drive), whose recursive drop overflows the stack.
+fn stream_logits(model: &Model, x: &[Features]) -> Result<Vec<[f32; 4]>, ModelError> {
+    let mut net = super::lstm::stream::StreamNet::from_model(model)?;
+    Ok(x.iter().map(|f| net.step(f)).collect())
+}
+
+/// The configuration of the network `cfg` trains, its input normalisation fitted on `data`
+/// (each drive's inputs as the pipeline would compute them, references included).
 fn model_config(data: &[TrainSeq], cfg: &TrainConfig, thresholds: Thresholds) -> ModelConfig {
-    let all_feats: Vec<Features> = data
-        .iter()
-        .flat_map(|s| sequence_features(&s.imu, cfg.subsample, cfg.spread_blocks).0)
-        .collect();
-    ModelConfig {
+    let count = match cfg.inputs {
+        InputKind::Raw => feature_count(cfg.spread_blocks),
+        InputKind::Invariant => INVARIANT_FEATURES,
+    };
+    let mut mc = ModelConfig {
         arch: cfg.arch,
         hidden: cfg.hidden,
         layers: 2,
         head_hidden: cfg.head_hidden,
+        inputs: cfg.inputs,
         subsample: cfg.subsample,
         spread_blocks: cfg.spread_blocks,
-        normalisation: Normalisation::fit(all_feats.iter(), feature_count(cfg.spread_blocks)),
+        normalisation: Normalisation {
+            mean: vec![0.0; count],
+            std: vec![1.0; count],
+        },
         thresholds,
         trained: serde_json::Value::Null,
-    }
+    };
+    let all_feats: Vec<Features> = data
+        .iter()
+        .flat_map(|s| window(s, 0, s.imu.len(), 0, &mc, &LossWeights::PLAIN, None).x)
+        .collect();
+    mc.normalisation = Normalisation::fit(all_feats.iter(), count);
+    mc
 }
 
 /// Train a detector. `on_batch(epoch, batch, loss)` and `on_epoch(report)` report progress.
@@ -488,9 +566,48 @@ pub fn train(
     on_batch: &mut dyn FnMut(usize, usize, f64),
     on_epoch: &mut dyn FnMut(&EpochReport),
 ) -> Result<(Model, TrainReport), ModelError> {
+    let model = Model::init(model_config(data, cfg, thresholds), cfg.seed)?;
+    train_from(model, false, data, val, cfg, on_batch, on_epoch)
+}
+
+/// Fine-tune `model` (per-vehicle training: a shipped model on a vehicle's own drives). Its
+/// architecture, inputs and input normalisation are kept, the ones of `cfg` ignored: the
+/// weights were learnt on that normalisation. Early stopping keeps the best validation
+/// weights, so a fine-tuning that does not help returns the model it started from.
+pub fn fine_tune(
+    model: Model,
+    data: &[TrainSeq],
+    val: &[TrainSeq],
+    cfg: &TrainConfig,
+    on_batch: &mut dyn FnMut(usize, usize, f64),
+    on_epoch: &mut dyn FnMut(&EpochReport),
+) -> Result<(Model, TrainReport), ModelError> {
+    let mc = &model.net.cfg;
+    let cfg = TrainConfig {
+        inputs: mc.inputs,
+        arch: mc.arch,
+        hidden: mc.hidden,
+        head_hidden: mc.head_hidden,
+        subsample: mc.subsample,
+        spread_blocks: mc.spread_blocks,
+        ..cfg.clone()
+    };
+    train_from(model, true, data, val, &cfg, on_batch, on_epoch)
+}
+
+/// The training loop from `model`. With `baseline`, `model`'s own validation loss is the
+/// best to beat (epoch 0), so training returns it unchanged unless an epoch does better.
+fn train_from(
+    model: Model,
+    baseline: bool,
+    data: &[TrainSeq],
+    val: &[TrainSeq],
+    cfg: &TrainConfig,
+    on_batch: &mut dyn FnMut(usize, usize, f64),
+    on_epoch: &mut dyn FnMut(&EpochReport),
+) -> Result<(Model, TrainReport), ModelError> {
     let started = Instant::now();
     let mut rng = StdRng::seed_from_u64(cfg.seed);
-    let model = Model::init(model_config(data, cfg, thresholds), cfg.seed)?;
     let mut opt = AdamW::new(
         model.vars.all_vars(),
         ParamsAdamW {
@@ -500,18 +617,25 @@ pub fn train(
         },
     )?;
 
-    let rate = data
+    // Raw inputs step every `subsample` samples at the first drive's rate (as they always
+    // have); invariant inputs every 0.1 s, with windows in seconds at each drive's own rate.
+    let first_rate = data
         .iter()
         .filter_map(|s| Some((s.imu.len() as f64 - 1.0) / (s.imu.last()?.t - s.imu.first()?.t)))
         .find(|r| r.is_finite())
         .unwrap_or(100.0);
-    let win = ((cfg.window_s * rate) as usize).max(cfg.subsample);
-    let weights = LossWeights::of(cfg, rate);
-    let min_win = (cfg.min_window_s.max(0.0) * rate) as usize;
-    let steps = win / cfg.subsample;
+    let raw = cfg.inputs == InputKind::Raw;
+    let rate_of = |s: &TrainSeq| if raw { first_rate } else { s.rate };
+    let samples = |s: &TrainSeq, secs: f64| (secs.max(0.0) * rate_of(s)) as usize;
+    let weights = LossWeights::of(cfg, raw.then_some(first_rate));
+    let steps = if raw {
+        ((cfg.window_s * first_rate) as usize).max(cfg.subsample) / cfg.subsample
+    } else {
+        (cfg.window_s / STEP_S).ceil() as usize + 1
+    };
     let usable: Vec<&TrainSeq> = data
         .iter()
-        .filter(|s| s.imu.len() >= cfg.subsample * 2)
+        .filter(|s| s.imu.len() >= cfg.subsample.max(samples(s, 0.2)) * 2)
         .collect();
     if usable.is_empty() {
         return Err(ModelError::Candle(candle_core::Error::Msg(
@@ -520,6 +644,9 @@ pub fn train(
     }
 
     let mut best = (f64::INFINITY, 0usize, snapshot(&model)?);
+    if baseline {
+        best.0 = weighted_validation_loss(&model, val, &weights)?;
+    }
     let mut lr = cfg.lr;
     let mut since_best = 0;
     let mut epochs = Vec::new();
@@ -531,11 +658,19 @@ pub fn train(
             let mut ws = Vec::with_capacity(cfg.batch);
             for _ in 0..cfg.batch {
                 let s = usable[rng.random_range(0..usable.len())];
-                let start = window_start(s, win, min_win, &mut rng);
+                let win = samples(s, cfg.window_s).max(cfg.subsample);
+                let start = window_start(s, win, samples(s, cfg.min_window_s), &mut rng);
+                // Drawn only for invariant inputs, so raw runs keep their random stream.
+                let burn = if !raw && rng.random::<bool>() {
+                    samples(s, cfg.burn_in_s)
+                } else {
+                    0
+                };
                 ws.push(window(
                     s,
                     start,
                     win,
+                    burn,
                     &model.net.cfg,
                     &weights,
                     Some((&cfg.augment, &mut rng)),
@@ -600,7 +735,7 @@ pub fn train(
             break;
         }
     }
-    if best.1 == 0 {
+    if best.1 == 0 && !baseline {
         // No epoch reached `min_epochs` (time budget or `max_epochs`): keep the last weights.
         if let Some(last) = epochs.last() {
             best = (last.val_loss, last.epoch, snapshot(&model)?);
@@ -632,15 +767,8 @@ pub fn calibrate_thresholds(
     // (score, label) of every labelled validation block, for vel and ang.
     let mut pairs: [Vec<(f32, bool)>; 2] = [Vec::new(), Vec::new()];
     for s in val {
-        let w = window(s, 0, s.imu.len(), cfg, &LossWeights::PLAIN, None);
-        if w.x.is_empty() {
-            continue;
-        }
-        let steps = w.x.len();
-        let (x, _, _) = stack(std::slice::from_ref(&w), steps, cfg.features())?;
-        let logits: Vec<Vec<Vec<f32>>> =
-            model.net.forward(&x, &mut |t| Ok(t.clone()))?.to_vec3()?;
-        for (t, l) in logits[0].iter().enumerate() {
+        let w = window(s, 0, s.imu.len(), 0, cfg, &LossWeights::PLAIN, None);
+        for (t, l) in stream_logits(model, &w.x)?.iter().enumerate() {
             for k in 0..2 {
                 if w.m[t][k] > 0.0 {
                     pairs[k].push((super::lstm::sigmoid(l[k]), w.y[t][k] > 0.5));
@@ -709,6 +837,7 @@ fn restore(model: &Model, snap: &[(String, Tensor)]) -> Result<(), ModelError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::detector::features::sequence_features;
     use crate::sim::{simulate, urban_drive, ImuErrors};
 
     fn sim_seq(seed: u64, secs: f64) -> TrainSeq {
@@ -763,6 +892,8 @@ mod tests {
             .collect();
         TrainSeq {
             name: "stop".into(),
+            source: "test".into(),
+            rate: 100.0,
             imu,
             flags,
             mask: vec![[true, false, false, false]; n],
@@ -780,7 +911,7 @@ mod tests {
             boundary_s: 0.5,
             ..TrainConfig::default()
         };
-        let w = LossWeights::of(&cfg, 100.0);
+        let w = LossWeights::of(&cfg, Some(100.0));
         // Far from an edge: the profile weight; unlabelled profiles stay 0.
         assert_eq!(w.at(&seq, 100), [3.0, 0.0, 0.0, 0.0]);
         assert_eq!(w.at(&seq, 550), [3.0, 0.0, 0.0, 0.0]);
@@ -802,6 +933,7 @@ mod tests {
             hidden: 4,
             layers: 2,
             head_hidden: 4,
+            inputs: InputKind::Raw,
             subsample: 10,
             spread_blocks: 0,
             normalisation: Normalisation::fit(
@@ -830,7 +962,7 @@ mod tests {
         let seq = stop_seq();
         let mc = tiny_config(&seq);
         let norm = mc.normalisation.clone();
-        let plain = window(&seq, 0, 200, &mc, &LossWeights::PLAIN, None);
+        let plain = window(&seq, 0, 200, 0, &mc, &LossWeights::PLAIN, None);
         let aug = Augment {
             mirror: true,
             ..exact_only()
@@ -842,6 +974,7 @@ mod tests {
                 &seq,
                 0,
                 200,
+                0,
                 &mc,
                 &LossWeights::PLAIN,
                 Some((&aug, &mut rng)),
@@ -901,7 +1034,7 @@ mod tests {
         let mc = tiny_config(&seq);
         let norm = mc.normalisation.clone();
         // Samples 300..900: 60 blocks, the stop in blocks 10..40.
-        let plain = window(&seq, 300, 600, &mc, &LossWeights::PLAIN, None);
+        let plain = window(&seq, 300, 600, 0, &mc, &LossWeights::PLAIN, None);
         let stopped =
             |y: &[[f32; 4]]| -> Vec<usize> { (0..y.len()).filter(|&j| y[j][0] == 1.0).collect() };
         assert_eq!(stopped(&plain.y), (10..40).collect::<Vec<_>>());
@@ -917,6 +1050,7 @@ mod tests {
                 &seq,
                 300,
                 600,
+                0,
                 &mc,
                 &LossWeights::PLAIN,
                 Some((&aug, &mut rng)),
@@ -1012,15 +1146,20 @@ mod tests {
 
     #[test]
     fn a_short_training_run_lowers_the_loss_and_is_deterministic() {
-        for spread in [0, 5] {
-            short_training_run_lowers_the_loss(spread);
+        for (inputs, spread) in [
+            (InputKind::Raw, 0),
+            (InputKind::Raw, 5),
+            (InputKind::Invariant, 0),
+        ] {
+            short_training_run_lowers_the_loss(inputs, spread);
         }
     }
 
-    fn short_training_run_lowers_the_loss(spread: usize) {
+    fn short_training_run_lowers_the_loss(inputs: InputKind, spread: usize) {
         let data = vec![sim_seq(1, 120.0), sim_seq(2, 120.0)];
         let val = vec![sim_seq(3, 60.0)];
         let cfg = TrainConfig {
+            inputs,
             spread_blocks: spread,
             ..small()
         };
@@ -1038,7 +1177,11 @@ mod tests {
             &mut |_| {},
         )
         .expect("train");
-        assert_eq!(model.net.cfg.features(), feature_count(spread));
+        let want = match inputs {
+            InputKind::Raw => feature_count(spread),
+            InputKind::Invariant => INVARIANT_FEATURES,
+        };
+        assert_eq!(model.net.cfg.features(), want);
         assert!(
             report.best_val_loss < untrained,
             "spread {spread}: validation loss {} not below the untrained {untrained}",
@@ -1050,6 +1193,33 @@ mod tests {
             "same seed, same result"
         );
         assert!(validation_loss(&model, &val).expect("val") <= untrained);
+    }
+
+    #[test]
+    fn fine_tuning_starts_from_the_model_and_never_returns_it_worse() {
+        let data = vec![sim_seq(1, 120.0)];
+        let val = vec![sim_seq(3, 60.0)];
+        let cfg = small();
+        let (model, _) = quiet_train(&data, &val, &cfg);
+        let before = validation_loss(&model, &val).expect("val");
+        let norm = model.net.cfg.normalisation.clone();
+        // Nothing to learn at a zero learning rate: the model comes back as it was, and its
+        // shape and normalisation win over the configuration's.
+        let frozen = TrainConfig {
+            lr: 0.0,
+            hidden: 99,
+            ..cfg.clone()
+        };
+        let (same, rep) =
+            fine_tune(model, &data, &val, &frozen, &mut |_, _, _| {}, &mut |_| {}).expect("tune");
+        assert_eq!(rep.best_epoch, 0, "no epoch beat the starting model");
+        assert_eq!(same.net.cfg.hidden, cfg.hidden);
+        assert_eq!(same.net.cfg.normalisation, norm);
+        assert_eq!(validation_loss(&same, &val).expect("val"), before);
+        // Learning: the validation loss can only go down.
+        let (tuned, _) =
+            fine_tune(same, &data, &val, &cfg, &mut |_, _, _| {}, &mut |_| {}).expect("tune");
+        assert!(validation_loss(&tuned, &val).expect("val") <= before);
     }
 
     #[test]

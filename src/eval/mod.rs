@@ -5,6 +5,7 @@
 pub mod kitti;
 pub mod metrics;
 pub mod plot;
+pub mod stops;
 pub mod tum;
 
 pub use metrics::{aggregate, evaluate, Metrics, TrajPoint};

@@ -227,6 +227,9 @@ pub struct StillWindow {
     pub mean_gyro: Vector3<f64>,
     /// Noise of each channel at rest: the root of the mean within-block variance.
     pub spread: [f64; CHANNELS],
+    /// Spread of the 0.1 s block means of each channel over the window (what is left of the
+    /// noise and vibration at 1–5 Hz).
+    pub slow: [f64; CHANNELS],
     /// max_c log₁₀ R_c of the window.
     pub log_ratio: f64,
 }
@@ -253,6 +256,8 @@ pub struct RestSignature {
     pub acc_mean: [f64; 3],
     /// Noise at rest within 0.1 s blocks, per channel ωx ωy ωz (rad/s), ax ay az, |a| (m/s²).
     pub spread: [f64; CHANNELS],
+    /// Spread of the 0.1 s block means at rest, per channel (same units).
+    pub slow: [f64; CHANNELS],
     /// log₁₀ R of the stop window (how white the IMU's noise is at rest).
     pub log_ratio: f64,
 }
@@ -265,6 +270,7 @@ impl RestSignature {
             gyro_mean: w.mean_gyro.into(),
             acc_mean: w.mean_acc.into(),
             spread: w.spread,
+            slow: w.slow,
             log_ratio: w.log_ratio,
         }
     }
@@ -279,6 +285,16 @@ impl RestSignature {
         trace_spread(&self.spread[3..6])
     }
 
+    /// Root of the summed variance of the gyro block means at rest, rad/s.
+    pub fn gyro_slow(&self) -> f64 {
+        trace_spread(&self.slow[..3])
+    }
+
+    /// Root of the summed variance of the accelerometer block means at rest, m/s².
+    pub fn acc_slow(&self) -> f64 {
+        trace_spread(&self.slow[3..6])
+    }
+
     /// What makes it unusable: a non-finite or negative number.
     pub fn check(&self) -> Result<(), String> {
         let all = [self.t, self.duration_s, self.log_ratio]
@@ -288,7 +304,12 @@ impl RestSignature {
         if all.clone().any(|x| !x.is_finite()) {
             return Err("rest signature: non-finite value".into());
         }
-        if self.spread.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
+        if self
+            .spread
+            .iter()
+            .chain(&self.slow)
+            .any(|s| !(s.is_finite() && *s >= 0.0))
+        {
             return Err("rest signature: a spread is negative or not finite".into());
         }
         Ok(())
@@ -416,6 +437,7 @@ impl StillnessTest {
             }
         }
         let mut log_ratio = f64::NEG_INFINITY;
+        let mut slow_var = [0.0; CHANNELS];
         for c in 0..CHANNELS {
             // Deviations from one block's mean: identical blocks give exactly 0.
             let origin = self.ring[0].mean[c];
@@ -431,6 +453,7 @@ impl StillnessTest {
             let eps = (1e-9 * (1.0 + mean[c].abs())).powi(2);
             let r = (slow + eps) / (noise[c] + eps);
             log_ratio = log_ratio.max(r.log10());
+            slow_var[c] = slow;
         }
         self.last_log_ratio = log_ratio;
         self.judged += 1;
@@ -446,6 +469,7 @@ impl StillnessTest {
             mean_acc,
             mean_gyro,
             spread: var.map(f64::sqrt),
+            slow: slow_var.map(f64::sqrt),
             log_ratio,
         })
     }

@@ -16,6 +16,7 @@ mod imu_errors;
 mod profile;
 mod road;
 mod scenario;
+pub mod training;
 mod urban;
 pub mod vibration;
 
@@ -103,6 +104,8 @@ pub enum SimError {
     BadRate(f64),
     #[error("IMU errors: {what} must be finite and non-negative, got {value}")]
     BadErrors { what: &'static str, value: f64 },
+    #[error("scenario: {0}")]
+    Scenario(#[from] ScenarioError),
 }
 
 /// A simulated IMU in its vehicle: sensor errors, the vehicle's vibration, the mounting.

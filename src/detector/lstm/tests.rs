@@ -1,7 +1,7 @@
 //! Streaming equals batch; save/load round trip; bad model files give clear errors.
 
 use super::*;
-use crate::detector::features::{feature_count, MAX_FEATURES};
+use crate::detector::features::{feature_count, InputKind, MAX_FEATURES};
 
 fn config(arch: Arch) -> ModelConfig {
     with_spread(arch, 0)
@@ -15,6 +15,7 @@ fn with_spread(arch: Arch, spread_blocks: usize) -> ModelConfig {
         hidden: 8,
         layers: 2,
         head_hidden: 4,
+        inputs: InputKind::Raw,
         subsample: 5,
         spread_blocks,
         normalisation: Normalisation {

@@ -1,0 +1,293 @@
+//! `rinsw loio`: the honest number for an IMU the detector has never seen — leave one IMU out.
+//!
+//! For each IMU of the shared data left out in turn (WID's Xsens DOT, the NUANCE car's VN-100,
+//! KITTI's OXTS): train the detector on the other IMUs' drives and on simulated drives whose
+//! vehicles vibrate like the other IMUs' only, then score it on every drive of the left-out
+//! IMU that has a stop. Beside it, two classical baselines on the same drives:
+//! - the **fair AMVD**: window and threshold grid-searched (best F1) on the training IMUs'
+//!   drives, windows in seconds so that they mean the same at the left-out IMU's rate — what a
+//!   classical detector tuned before seeing this IMU gets;
+//! - the **ideal AMVD**: grid-searched on the scored drives themselves, an upper bound for the
+//!   AMVD, not a fair rival.
+//!
+//! Writes the three models, `table.md` (Table II, zero velocity) and `report.json` to `--out`.
+
+use crate::cli_train::{fit_and_save, SimData};
+use crate::dataset::labels::LabelConfig;
+use crate::dataset::{self, Sequence};
+use crate::detector::amvd::{
+    best_f1, default_gammas, grid_search, grid_table_in, Alignment, Statistic, WindowUnit,
+    DEFAULT_WINDOWS,
+};
+use crate::detector::score::{best_precision, fixed3, Confusion, Profile, Truth};
+use crate::detector::train::TrainConfig;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Args, Debug)]
+pub struct LoioArgs {
+    /// The shared data folder (kitti/, wid/, vn100/, comma2k19/).
+    #[arg(long, default_value = "../shared/data")]
+    pub data: PathBuf,
+    /// The IMUs to leave out, one model each.
+    #[arg(long, value_delimiter = ',', default_value = "wid,vn100,kitti")]
+    pub hold_out: Vec<String>,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Where the models, table.md and report.json go.
+    #[arg(long, default_value = "out/loio")]
+    pub out: PathBuf,
+    /// Simulated training drives per model (and a tenth of it, at least 2, for validation).
+    #[arg(long, default_value_t = 40)]
+    pub sim: usize,
+    /// Time budget per model, minutes.
+    #[arg(long, default_value_t = 40.0)]
+    pub minutes: f64,
+    /// Score the models already in --out instead of training them.
+    #[arg(long)]
+    pub reuse: bool,
+}
+
+/// The real sources, and the drive of each kept for early stopping.
+const SOURCES: [(&str, Option<&str>); 4] = [
+    ("kitti", Some("2011_09_30_drive_0027")),
+    ("wid", Some("trial08")),
+    ("vn100", Some("makise_2019")),
+    ("comma2k19", None),
+];
+
+/// Left out of every training set: its body-frame velocity is ~23° off (models/README.md).
+const EXCLUDED: [&str; 1] = ["2011_09_26_drive_0093"];
+
+/// The training configuration of the shipped models and of this protocol.
+pub fn training_config(seed: u64, minutes: f64) -> TrainConfig {
+    TrainConfig {
+        seed,
+        max_epochs: 40,
+        min_epochs: 8,
+        max_minutes: minutes,
+        ..TrainConfig::default()
+    }
+}
+
+/// Recalls at which the table reports the LSTM's best precision.
+const RECALLS: [f64; 3] = [0.5, 0.8, 0.9];
+
+#[derive(Debug, Clone, Serialize)]
+struct HeldOut {
+    imu: String,
+    scored: Vec<String>,
+    stop_samples: u64,
+    lstm: Confusion,
+    lstm_threshold: f32,
+    /// (recall floor, best precision, its threshold).
+    lstm_best: Vec<(f64, Option<(f64, f32)>)>,
+    fair_amvd: Option<(String, Confusion)>,
+    ideal_amvd: Option<(String, Confusion)>,
+    model: String,
+}
+
+fn load_source(root: &Path, source: &str) -> Result<Vec<Sequence>> {
+    let dir = root.join(source);
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    dirs.sort();
+    dirs.iter()
+        .map(|d| dataset::load(d).with_context(|| format!("loading {}", d.display())))
+        .collect()
+}
+
+pub fn loio_cmd(a: LoioArgs) -> Result<()> {
+    for h in &a.hold_out {
+        if !SOURCES.iter().any(|(s, _)| s == h) || h == "comma2k19" {
+            bail!("--hold-out: '{h}' is not an IMU with stops (wid, vn100, kitti)");
+        }
+    }
+    let mut all = Vec::new();
+    for (source, _) in SOURCES {
+        all.push((source, load_source(&a.data, source)?));
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let mut results = Vec::new();
+    for held in &a.hold_out {
+        let model = a.out.join(format!("without-{held}.safetensors"));
+        let (mut train, mut val, mut scored) = (Vec::new(), Vec::new(), Vec::new());
+        for ((source, drives), (_, val_name)) in all.iter().zip(SOURCES) {
+            for d in drives {
+                if *source == held.as_str() {
+                    scored.push(d.clone());
+                } else if Some(d.name.as_str()) == val_name {
+                    val.push(d.clone());
+                } else if !EXCLUDED.contains(&d.name.as_str()) {
+                    train.push(d.clone());
+                }
+            }
+        }
+        let others: Vec<String> = SOURCES
+            .iter()
+            .map(|(s, _)| s.to_string())
+            .filter(|s| s != held)
+            .collect();
+        if !(a.reuse && model.is_file()) {
+            eprintln!(
+                "== without {held}: train on {} drives of {} + {} simulated, validate on {:?}",
+                train.len(),
+                others.join(", "),
+                a.sim,
+                val.iter().map(|s| s.name.as_str()).collect::<Vec<_>>()
+            );
+            let sim = SimData {
+                drives: a.sim,
+                val_drives: (a.sim / 10).max(2),
+                seconds: 180.0,
+                spectra: others.clone(),
+                mount_deg: 10.0,
+            };
+            let cfg = training_config(a.seed, a.minutes);
+            let command = std::env::args().collect::<Vec<_>>().join(" ");
+            fit_and_save(None, train.clone(), val, &sim, &cfg, 0.0, &model, &command)?;
+        }
+        results.push(score_held_out(held, &model, &scored, &train)?);
+    }
+    let table = format_table(&results);
+    print!("{table}");
+    std::fs::write(a.out.join("table.md"), &table)?;
+    std::fs::write(
+        a.out.join("report.json"),
+        serde_json::to_string_pretty(&results)? + "\n",
+    )?;
+    println!("wrote {}", a.out.join("table.md").display());
+    Ok(())
+}
+
+/// Score the model and the two AMVDs on the left-out IMU's drives that have a stop.
+fn score_held_out(
+    held: &str,
+    model: &Path,
+    drives: &[Sequence],
+    train: &[Sequence],
+) -> Result<HeldOut> {
+    let truth = |s: &Sequence| Truth::of(s, &LabelConfig::for_sequence(s));
+    let (mut seqs, mut truths) = (Vec::new(), Vec::new());
+    for s in drives {
+        let t = truth(s);
+        let stops = t
+            .labels
+            .flags
+            .iter()
+            .zip(&t.labelled)
+            .any(|(z, &c)| c && z.vel);
+        if stops {
+            seqs.push(s.clone());
+            truths.push(t);
+        }
+    }
+    anyhow::ensure!(!seqs.is_empty(), "{held}: no drive with a stop to score");
+    let m = crate::detector::lstm::Model::load(model)?;
+    let thresholds = m.net.cfg.thresholds;
+    drop(m);
+    let ev = crate::cli_detector::evaluate_model(model, &seqs, &truths, thresholds, true)?;
+    let vel = Profile::Vel.index();
+    let lstm_best = RECALLS
+        .iter()
+        .map(|&r| {
+            (
+                r,
+                best_precision(&ev.sweeps[vel], r).map(|(th, c)| (c.precision(), th)),
+            )
+        })
+        .collect();
+    // The fair AMVD: tuned on the training IMUs' drives, windows in seconds.
+    let train_truths: Vec<Truth> = train.iter().map(truth).collect();
+    let train_pairs: Vec<(&Sequence, &Truth)> = train.iter().zip(&train_truths).collect();
+    let tenths = [1usize, 2, 5, 10, 20, 50];
+    let gammas = default_gammas();
+    let fair_point = best_f1(&grid_table_in(
+        &train_pairs,
+        Profile::Vel,
+        Statistic::AccVariance,
+        Alignment::Centred,
+        &tenths,
+        WindowUnit::Tenths,
+        &gammas,
+    ));
+    let pairs: Vec<(&Sequence, &Truth)> = seqs.iter().zip(&truths).collect();
+    let fair_amvd = fair_point.and_then(|p| {
+        let c = grid_table_in(
+            &pairs,
+            Profile::Vel,
+            Statistic::AccVariance,
+            Alignment::Centred,
+            &[p.config.window],
+            WindowUnit::Tenths,
+            &[p.config.gamma],
+        );
+        c.first().map(|q| {
+            (
+                format!(
+                    "AMVD W = {:.1} s, γ = {:.2e} (tuned on the others)",
+                    p.config.window as f64 / 10.0,
+                    p.config.gamma
+                ),
+                q.confusion,
+            )
+        })
+    });
+    let ideal_amvd = grid_search(&pairs, Profile::Vel, &DEFAULT_WINDOWS, &gammas).map(|b| {
+        (
+            format!(
+                "AMVD W = {}, γ = {:.2e} (tuned on these drives)",
+                b.config.window, b.config.gamma
+            ),
+            b.confusion,
+        )
+    });
+    Ok(HeldOut {
+        imu: held.to_string(),
+        scored: seqs.iter().map(|s| s.name.clone()).collect(),
+        stop_samples: ev.lstm[vel].tp + ev.lstm[vel].fn_,
+        lstm: ev.lstm[vel],
+        lstm_threshold: thresholds.vel,
+        lstm_best,
+        fair_amvd,
+        ideal_amvd,
+        model: model.display().to_string(),
+    })
+}
+
+fn format_table(results: &[HeldOut]) -> String {
+    let pr = |c: &Confusion| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()));
+    let mut out = String::from(
+        "Table II, zero velocity, leave one IMU out: precision / recall on the left-out IMU's drives with stops\n\n\
+         | left out | drives (stop samples) | LSTM at its threshold | LSTM best P at R ≥ 0.5 / 0.8 / 0.9 | fair AMVD | ideal AMVD |\n\
+         |---|---|---|---|---|---|\n",
+    );
+    for r in results {
+        let best: Vec<String> = r
+            .lstm_best
+            .iter()
+            .map(|(_, b)| b.map_or("–".into(), |(p, th)| format!("{p:.3} (at {th:.2})")))
+            .collect();
+        let amvd = |a: &Option<(String, Confusion)>| {
+            a.as_ref()
+                .map_or("–".into(), |(name, c)| format!("{} ({name})", pr(c)))
+        };
+        out += &format!(
+            "| {} | {} ({}) | {} (at {:.2}) | {} | {} | {} |\n",
+            r.imu,
+            r.scored.len(),
+            r.stop_samples,
+            pr(&r.lstm),
+            r.lstm_threshold,
+            best.join(" / "),
+            amvd(&r.fair_amvd),
+            amvd(&r.ideal_amvd),
+        );
+    }
+    out
+}
