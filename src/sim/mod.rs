@@ -49,7 +49,8 @@ pub const FLAG_UP: f64 = 0.1;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TruthState {
     pub t: f64,
-    /// Attitude R_n, body (FLU) → world (ENU).
+    /// Attitude R_n, body (FLU) → world (ENU); with vibration, it rocks with the body's
+    /// vibration below 4 Hz (a fraction of a degree).
     pub rot: Rotation3<f64>,
     /// Velocity in the world frame, m/s.
     pub v: Vector3<f64>,
@@ -59,7 +60,8 @@ pub struct TruthState {
     pub gyro_bias: Vector3<f64>,
     pub acc_bias: Vector3<f64>,
     /// True motion profiles z_n from the thresholds above: vel from |v_n|, ang from the true
-    /// |ω_n|, lat/up from the body-frame velocity R_nᵀ v_n.
+    /// |ω_n| (with the vibration's rocking of the body below 4 Hz, when there is vibration),
+    /// lat/up from the body-frame velocity R_nᵀ v_n.
     pub flags: MotionFlags,
 }
 
@@ -173,6 +175,9 @@ pub fn simulate_imu(
     };
     let mut cur = scenario.motion(time(0));
     let mut p = Vector3::zeros();
+    // The body's rocking on its suspension (the vibration below 4 Hz), integrated: part of the
+    // true attitude, so that the truth and its labels see the rotation the gyro reads.
+    let mut rock = Rotation3::identity();
     for k in 0..n {
         let (t, t_next) = (time(k), time(k + 1));
         let dt = t_next - t;
@@ -181,23 +186,28 @@ pub fn simulate_imu(
         let acc = cur.rot.inverse() * ((next.v - cur.v) / dt - GRAVITY);
         let (gyro_bias, acc_bias) = (source.gyro_bias, source.acc_bias);
         let (mut gyro_body, mut acc_body) = (gyro, acc);
+        // The body's own rotation: the motion's, plus the vibration's rocking below 4 Hz.
+        let mut body_rate = gyro;
+        let mut rocking = Vector3::zeros();
         if let Some(v) = &mut vibration {
-            let d = v.step(cur.v.norm());
-            gyro_body += Vector3::new(d[0], d[1], d[2]);
-            acc_body += Vector3::new(d[3], d[4], d[5]);
+            let d = v.step(cur.v.norm()).all_and_body();
+            gyro_body += Vector3::new(d.0[0], d.0[1], d.0[2]);
+            acc_body += Vector3::new(d.0[3], d.0[4], d.0[5]);
+            rocking = Vector3::from(d.1);
+            body_rate += rocking;
         }
         let (gyro_meas, acc_meas) =
             source.corrupt(&(mount_t * gyro_body), &(mount_t * acc_body), dt);
         let v_body = cur.rot.inverse() * cur.v;
         let flags = MotionFlags {
             vel: cur.v.norm() < FLAG_VEL,
-            ang: gyro.norm() < FLAG_ANG,
+            ang: body_rate.norm() < FLAG_ANG,
             lat: v_body.y.abs() < FLAG_LAT,
             up: v_body.z.abs() < FLAG_UP,
         };
         drive.truth.push(TruthState {
             t,
-            rot: cur.rot,
+            rot: cur.rot * rock,
             v: cur.v,
             p,
             gyro_bias,
@@ -208,6 +218,7 @@ pub fn simulate_imu(
         drive.imu.push(ImuSample::new(t, gyro_meas, acc_meas));
         p += cur.v * dt;
         cur = next;
+        rock *= So3::exp(&(rocking * dt));
     }
     Ok(drive)
 }

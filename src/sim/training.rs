@@ -7,7 +7,7 @@
 //! vehicle: idle vibration from one measured source scaled by a gain in [0.1, 10], ride
 //! vibration from another scaled by one in [1/3, 3] (a car can idle like one and ride like
 //! another; WID's DOT idles louder than it drives, KITTI's OXTS the other way round). Drives are urban drives with
-//! stops and the simulator's truth labels.
+//! stops and the simulator's truth labels. Half the IMUs send quantised values, as over CAN.
 
 use super::vibration::{SpectraTable, VibrationSpec};
 use super::{simulate_imu, urban_drive, ImuErrors, ImuModel, SimError};
@@ -116,15 +116,30 @@ pub fn training_drives(cfg: &TrainingSims) -> Result<(Vec<Sequence>, Vec<String>
             vibration,
             mounting,
         };
+        // Half the IMUs send quantised values, as over CAN (rinsw.dbc: 0.0625 °/s and
+        // 1/256 m/s² steps): from a tenth to twice those steps.
+        let quantum = rng.random_bool(0.5).then(|| {
+            let q = between(0.1, 2.0, rng.random_range(0.0..=1.0));
+            (q * 0.0625f64.to_radians(), q / 256.0)
+        });
         let scenario = urban_drive(cfg.seconds, seed)?;
         let drive = simulate_imu(&scenario, rate, &model, seed)?;
         let mut seq = drive.to_sequence(&format!("sim{k}"));
         seq.source = "sim".into();
+        if let Some((qg, qa)) = quantum {
+            for s in &mut seq.imu {
+                s.gyro = s.gyro.map(|x| (x / qg).round() * qg);
+                s.acc = s.acc.map(|x| (x / qa).round() * qa);
+            }
+        }
         notes.push(format!(
-            "sim{k}: {rate:.0} Hz, gyro noise {:.1e} rad/s, acc noise {:.1e} m/s², mounted {:.1}° off, {what}",
+            "sim{k}: {rate:.0} Hz, gyro noise {:.1e} rad/s, acc noise {:.1e} m/s², mounted {:.1}° off, {what}{}",
             errors.sigma_gyro,
             errors.sigma_acc,
-            angle.to_degrees()
+            angle.to_degrees(),
+            quantum.map_or(String::new(), |(qg, qa)| format!(
+                ", quantised {qg:.1e} rad/s / {qa:.1e} m/s²"
+            ))
         ));
         out.push(seq);
     }

@@ -487,6 +487,25 @@ fn synthesis_gains(target: &[f64], leak: &[Vec<f64>]) -> Vec<f64> {
     s2.iter().map(|v| v.max(0.0).sqrt()).collect()
 }
 
+/// The bands below 4 Hz: the body rocking on its suspension (real rotation of the vehicle,
+/// which breaks zero angular velocity), as opposed to the mount's structural vibration above.
+pub const BODY_BANDS: usize = 3;
+
+/// One sample of vibration.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Shake {
+    /// ω (rad/s) then a (m/s²), body frame: what the IMU reads on top of the motion.
+    pub all: [f64; 6],
+    /// The part of ω below 4 Hz ([`BODY_BANDS`]): the body itself rotating.
+    pub body_rate: [f64; 3],
+}
+
+impl Shake {
+    pub fn all_and_body(self) -> ([f64; 6], [f64; 3]) {
+        (self.all, self.body_rate)
+    }
+}
+
 /// The running vibration source: per channel and band, two unit-deviation band processes
 /// (idle, moving) from seeded white noise.
 pub struct Vibration {
@@ -550,19 +569,23 @@ impl Vibration {
     /// Draws the same number of normals whatever the speed, so the sequence depends on the
     /// seed only.
     #[allow(clippy::needless_range_loop)] // four arrays indexed alike [channel][band]
-    pub fn step(&mut self, speed: f64) -> [f64; 6] {
+    pub fn step(&mut self, speed: f64) -> Shake {
         // Moving from 1 m/s (a car rolling at walking pace already rides its road).
         let u = (speed / 1.0).clamp(0.0, 1.0);
         let alpha = u * u * (3.0 - 2.0 * u);
         let moving = self.spec.moving_at(speed);
-        let mut out = [0.0; 6];
-        for (c, o) in out.iter_mut().enumerate() {
+        let mut out = Shake::default();
+        for c in 0..6 {
             for b in 0..self.active {
                 let wi: f64 = self.rng.sample(StandardNormal);
                 let wm: f64 = self.rng.sample(StandardNormal);
                 let yi = self.idle[c][b].step(wi) * self.norm[b];
                 let ym = self.moving[c][b].step(wm) * self.norm[b];
-                *o += (1.0 - alpha) * self.spec.idle[c][b] * yi + alpha * moving[c][b] * ym;
+                let y = (1.0 - alpha) * self.spec.idle[c][b] * yi + alpha * moving[c][b] * ym;
+                out.all[c] += y;
+                if c < 3 && b < BODY_BANDS {
+                    out.body_rate[c] += y;
+                }
             }
         }
         out

@@ -99,8 +99,19 @@ fn vibration_does_not_move_the_vehicle_and_keeps_the_sensor_noise_of_the_seed() 
         ..ImuModel::clean(errors)
     };
     let shaken = simulate_imu(&scenario, 100.0, &model, 9).expect("sim");
-    assert_eq!(plain.truth, shaken.truth);
     assert_eq!(plain.imu_clean, shaken.imu_clean);
+    for (a, b) in plain.truth.iter().zip(&shaken.truth) {
+        assert_eq!((a.p, a.v), (b.p, b.v));
+        // The body rocks on its springs: a small part of the attitude (this spec rocks ten
+        // times a real car's idle: 10–30 mrad/s below 4 Hz).
+        let angle = (a.rot.inverse() * b.rot).angle().to_degrees();
+        assert!(angle < 2.0, "rocked by {angle}°");
+    }
+    assert!(plain.truth.iter().all(|s| s.flags.ang));
+    assert!(
+        shaken.truth.iter().filter(|s| !s.flags.ang).count() > plain.truth.len() / 2,
+        "the rocking body does not hold zero angular velocity"
+    );
     let mean = |d: &crate::sim::SimDrive| {
         d.imu.iter().map(|s| s.acc).sum::<nalgebra::Vector3<f64>>() / d.imu.len() as f64
     };
