@@ -35,7 +35,7 @@ pub enum Command {
     /// The paper's Table I (m-ATE / aligned m-ATE / final error, t_rel) for IMU and RINS-W.
     Eval(EvalArgs),
     /// Train the LSTM motion-profile detector on recorded drives.
-    Train(crate::cli_train::TrainArgs),
+    Train(Box<crate::cli_train::TrainArgs>),
     /// The CAN gateway daemon: IMU frames in, navigation frames out (SocketCAN or candump logs).
     Run(crate::cli_run::RunArgs),
     /// The paper's Table II: the learned detector next to the ideal AMVD, per profile.
@@ -52,6 +52,8 @@ pub enum Command {
     Loio(crate::cli_loio::LoioArgs),
     /// What the invariant detector reads on a drive, block by block (CSV).
     Features(crate::cli_detector::FeaturesArgs),
+    /// Show a detector model file (inputs, thresholds, how it was trained); set its thresholds.
+    Model(crate::cli_detector::ModelArgs),
     /// Measure how recorded drives' IMUs vibrate, stopped and moving (the simulator's table).
     Spectra(crate::cli_sim::SpectraArgs),
 }
@@ -172,7 +174,7 @@ pub fn main(cli: Cli) -> Result<()> {
         Command::Demo(a) => demo(a),
         Command::Replay(a) => replay_cmd(a),
         Command::Eval(a) => eval_cmd(a),
-        Command::Train(a) => crate::cli_train::train_cmd(a),
+        Command::Train(a) => crate::cli_train::train_cmd(*a),
         Command::Run(a) => crate::cli_run::run_cmd(a),
         Command::DetectorEval(a) => crate::cli_detector::detector_eval_cmd(a),
         Command::Encode(a) => crate::cli_can::encode_cmd(a),
@@ -181,6 +183,7 @@ pub fn main(cli: Cli) -> Result<()> {
         Command::BenchLatency(a) => crate::cli_vcan::bench_latency_cmd(a),
         Command::Spectra(a) => crate::cli_sim::spectra_cmd(a),
         Command::Features(a) => crate::cli_detector::features_cmd(a),
+        Command::Model(a) => crate::cli_detector::model_cmd(a),
         Command::Loio(a) => crate::cli_loio::loio_cmd(a),
     }
 }

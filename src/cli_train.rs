@@ -78,15 +78,17 @@ pub struct TrainArgs {
     pub max_epochs: usize,
     /// The validation loss counts from this epoch on (best weights, learning-rate halving,
     /// early stopping): a validation set with a handful of stops has lucky early epochs
-    /// (models/README.md). 1 counts every epoch, as before this option existed.
-    #[arg(long, default_value_t = 10)]
-    pub min_epochs: usize,
+    /// (models/README.md). 1 counts every epoch, as before this option existed. Default 10;
+    /// 1 with --init-from (a fine-tuning starts from trained weights and has 4 minutes).
+    #[arg(long)]
+    pub min_epochs: Option<usize>,
     #[arg(long, default_value_t = 40)]
     pub batches_per_epoch: usize,
     /// Choose the z_vel / z_ang thresholds on the validation drives for this precision
-    /// (0 keeps the paper's 0.95).
-    #[arg(long, default_value_t = 0.99)]
-    pub calibrate_precision: f64,
+    /// (0 keeps the paper's 0.95, or with --init-from the model's). Default 0.99; with
+    /// --init-from 0: the fine-tuned model keeps its thresholds.
+    #[arg(long)]
+    pub calibrate_precision: Option<f64>,
     /// Scale of the augmentation amounts (0 turns augmentation off).
     #[arg(long, default_value_t = 1.0)]
     pub augment: f64,
@@ -208,7 +210,9 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         window_s: a.window,
         min_window_s: a.min_window,
         max_epochs: a.max_epochs,
-        min_epochs: a.min_epochs,
+        min_epochs: a
+            .min_epochs
+            .unwrap_or(if a.init_from.is_some() { 1 } else { 10 }),
         batches_per_epoch: a.batches_per_epoch,
         max_minutes: a
             .minutes
@@ -261,7 +265,8 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         val,
         &sim,
         &cfg,
-        a.calibrate_precision,
+        a.calibrate_precision
+            .unwrap_or(if a.init_from.is_some() { 0.0 } else { 0.99 }),
         &a.out,
         &command,
     )?;
