@@ -40,10 +40,12 @@ pub struct LoioArgs {
     #[arg(long, default_value = "out/loio")]
     pub out: PathBuf,
     /// Simulated training drives per model (and a tenth of it, at least 2, for validation).
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, default_value_t = 100)]
     pub sim: usize,
+    #[arg(long, default_value_t = 40)]
+    pub max_epochs: usize,
     /// Time budget per model, minutes.
-    #[arg(long, default_value_t = 40.0)]
+    #[arg(long, default_value_t = 25.0)]
     pub minutes: f64,
     /// Score the models already in --out instead of training them.
     #[arg(long)]
@@ -62,10 +64,10 @@ const SOURCES: [(&str, Option<&str>); 4] = [
 const EXCLUDED: [&str; 1] = ["2011_09_26_drive_0093"];
 
 /// The training configuration of the shipped models and of this protocol.
-pub fn training_config(seed: u64, minutes: f64) -> TrainConfig {
+pub fn training_config(seed: u64, max_epochs: usize, minutes: f64) -> TrainConfig {
     TrainConfig {
         seed,
-        max_epochs: 40,
+        max_epochs,
         min_epochs: 8,
         max_minutes: minutes,
         ..TrainConfig::default()
@@ -86,6 +88,10 @@ struct HeldOut {
     lstm_best: Vec<(f64, Option<(f64, f32)>)>,
     fair_amvd: Option<(String, Confusion)>,
     ideal_amvd: Option<(String, Confusion)>,
+    /// The LSTM's best precision at a recall at least the fair AMVD's, and its threshold.
+    lstm_at_fair_recall: Option<(f64, f32)>,
+    /// The best F1 of the LSTM over its thresholds.
+    lstm_best_f1: f64,
     model: String,
 }
 
@@ -116,23 +122,12 @@ pub fn loio_cmd(a: LoioArgs) -> Result<()> {
     let mut results = Vec::new();
     for held in &a.hold_out {
         let model = a.out.join(format!("without-{held}.safetensors"));
-        let (mut train, mut val, mut scored) = (Vec::new(), Vec::new(), Vec::new());
-        for ((source, drives), (_, val_name)) in all.iter().zip(SOURCES) {
-            for d in drives {
-                if *source == held.as_str() {
-                    scored.push(d.clone());
-                } else if Some(d.name.as_str()) == val_name {
-                    val.push(d.clone());
-                } else if !EXCLUDED.contains(&d.name.as_str()) {
-                    train.push(d.clone());
-                }
-            }
-        }
-        let others: Vec<String> = SOURCES
-            .iter()
-            .map(|(s, _)| s.to_string())
-            .filter(|s| s != held)
-            .collect();
+        let Split {
+            train,
+            val,
+            scored,
+            others,
+        } = split(held, &all);
         if !(a.reuse && model.is_file()) {
             eprintln!(
                 "== without {held}: train on {} drives of {} + {} simulated, validate on {:?}",
@@ -148,7 +143,7 @@ pub fn loio_cmd(a: LoioArgs) -> Result<()> {
                 spectra: others.clone(),
                 mount_deg: 10.0,
             };
-            let cfg = training_config(a.seed, a.minutes);
+            let cfg = training_config(a.seed, a.max_epochs, a.minutes);
             let command = std::env::args().collect::<Vec<_>>().join(" ");
             fit_and_save(None, train.clone(), val, &sim, &cfg, 0.0, &model, &command)?;
         }
@@ -163,6 +158,44 @@ pub fn loio_cmd(a: LoioArgs) -> Result<()> {
     )?;
     println!("wrote {}", a.out.join("table.md").display());
     Ok(())
+}
+
+/// One leave-one-IMU-out split.
+struct Split {
+    train: Vec<Sequence>,
+    val: Vec<Sequence>,
+    scored: Vec<Sequence>,
+    /// The sources trained on.
+    others: Vec<String>,
+}
+
+/// Left out `held`: every drive of it is scored; of the other sources, the validation drive
+/// of each ([`SOURCES`]) validates and the rest but [`EXCLUDED`] trains.
+fn split(held: &str, all: &[(&str, Vec<Sequence>)]) -> Split {
+    let (mut train, mut val, mut scored) = (Vec::new(), Vec::new(), Vec::new());
+    for (source, drives) in all {
+        let val_name = SOURCES.iter().find(|s| s.0 == *source).and_then(|s| s.1);
+        for d in drives {
+            if *source == held {
+                scored.push(d.clone());
+            } else if Some(d.name.as_str()) == val_name {
+                val.push(d.clone());
+            } else if !EXCLUDED.contains(&d.name.as_str()) {
+                train.push(d.clone());
+            }
+        }
+    }
+    let others = all
+        .iter()
+        .map(|(s, _)| s.to_string())
+        .filter(|s| s != held)
+        .collect();
+    Split {
+        train,
+        val,
+        scored,
+        others,
+    }
 }
 
 /// Score the model and the two AMVDs on the left-out IMU's drives that have a stop.
@@ -247,7 +280,20 @@ fn score_held_out(
             b.confusion,
         )
     });
+    // Only where the fair AMVD finds something: at recall 0 any threshold "matches" it.
+    let lstm_at_fair_recall = fair_amvd
+        .as_ref()
+        .filter(|(_, c)| c.tp > 0)
+        .and_then(|(_, c)| best_precision(&ev.sweeps[vel], c.recall()))
+        .map(|(th, c)| (c.precision(), th));
+    let lstm_best_f1 = ev.sweeps[vel]
+        .iter()
+        .map(|(_, c)| c.f1())
+        .filter(|f| f.is_finite())
+        .fold(0.0, f64::max);
     Ok(HeldOut {
+        lstm_at_fair_recall,
+        lstm_best_f1,
         imu: held.to_string(),
         scored: seqs.iter().map(|s| s.name.clone()).collect(),
         stop_samples: ev.lstm[vel].tp + ev.lstm[vel].fn_,
@@ -264,8 +310,8 @@ fn format_table(results: &[HeldOut]) -> String {
     let pr = |c: &Confusion| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()));
     let mut out = String::from(
         "Table II, zero velocity, leave one IMU out: precision / recall on the left-out IMU's drives with stops\n\n\
-         | left out | drives (stop samples) | LSTM at its threshold | LSTM best P at R ≥ 0.5 / 0.8 / 0.9 | fair AMVD | ideal AMVD |\n\
-         |---|---|---|---|---|---|\n",
+         | left out | drives (stop samples) | LSTM at its threshold | LSTM best P at R ≥ 0.5 / 0.8 / 0.9 | fair AMVD | LSTM best P at the fair AMVD's recall | ideal AMVD | best F1: LSTM / fair / ideal |\n\
+         |---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
         let best: Vec<String> = r
@@ -277,8 +323,13 @@ fn format_table(results: &[HeldOut]) -> String {
             a.as_ref()
                 .map_or("–".into(), |(name, c)| format!("{} ({name})", pr(c)))
         };
+        let f1 = |a: &Option<(String, Confusion)>| {
+            a.as_ref().map_or("–".into(), |(_, c)| {
+                fixed3(if c.f1().is_nan() { 0.0 } else { c.f1() })
+            })
+        };
         out += &format!(
-            "| {} | {} ({}) | {} (at {:.2}) | {} | {} | {} |\n",
+            "| {} | {} ({}) | {} (at {:.2}) | {} | {} | {} | {} | {:.3} / {} / {} |\n",
             r.imu,
             r.scored.len(),
             r.stop_samples,
@@ -286,8 +337,61 @@ fn format_table(results: &[HeldOut]) -> String {
             r.lstm_threshold,
             best.join(" / "),
             amvd(&r.fair_amvd),
+            r.lstm_at_fair_recall
+                .map_or("– (the fair AMVD finds no stop)".into(), |(p, th)| {
+                    format!("{p:.3} (at {th:.2})")
+                }),
             amvd(&r.ideal_amvd),
+            r.lstm_best_f1,
+            f1(&r.fair_amvd),
+            f1(&r.ideal_amvd),
         );
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Rejections;
+
+    fn seq(source: &str, name: &str) -> Sequence {
+        Sequence {
+            name: name.into(),
+            source: source.into(),
+            dir: PathBuf::new(),
+            imu: vec![],
+            gt: vec![],
+            rejected: Rejections::default(),
+        }
+    }
+
+    #[test]
+    fn a_left_out_imu_is_only_scored_and_each_other_validates_on_one_drive() {
+        let all = vec![
+            (
+                "kitti",
+                vec![
+                    seq("kitti", "2011_09_30_drive_0027"),
+                    seq("kitti", "a"),
+                    seq("kitti", "2011_09_26_drive_0093"),
+                ],
+            ),
+            ("wid", vec![seq("wid", "trial08"), seq("wid", "trial09")]),
+            (
+                "vn100",
+                vec![seq("vn100", "makise_2019"), seq("vn100", "b")],
+            ),
+            ("comma2k19", vec![seq("comma2k19", "c")]),
+        ];
+        let s = split("wid", &all);
+        let names = |v: &[Sequence]| v.iter().map(|s| s.name.clone()).collect::<Vec<_>>();
+        assert_eq!(names(&s.scored), ["trial08", "trial09"]);
+        assert_eq!(names(&s.val), ["2011_09_30_drive_0027", "makise_2019"]);
+        assert_eq!(names(&s.train), ["a", "b", "c"], "0093 is never trained on");
+        assert_eq!(s.others, ["kitti", "vn100", "comma2k19"]);
+        let s = split("kitti", &all);
+        assert_eq!(names(&s.scored).len(), 3, "every KITTI drive is scored");
+        assert_eq!(names(&s.val), ["trial08", "makise_2019"]);
+    }
 }
