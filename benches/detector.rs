@@ -76,12 +76,15 @@ fn bench(c: &mut Criterion) {
         ..config(Arch::Shared, 64, 32, 10, 0)
     };
     let mut d = detector(invariant.clone(), StreamWeights::F32);
-    c.bench_function("detector/default (shared 2x64, invariant) per IMU sample", |b| {
-        b.iter(|| {
-            k += 1;
-            d.step(black_box(&sample(k)))
-        })
-    });
+    c.bench_function(
+        "detector/default (shared 2x64, invariant) per IMU sample",
+        |b| {
+            b.iter(|| {
+                k += 1;
+                d.step(black_box(&sample(k)))
+            })
+        },
+    );
     let mut d = detector(invariant, StreamWeights::F32);
     c.bench_function(
         "detector/default (shared 2x64, invariant) per recurrent step (10 samples)",

@@ -7,7 +7,7 @@ mod shared_data;
 
 use rinsw::dataset::{self, labels::LabelConfig};
 use rinsw::detector::lstm::{LstmDetector, Model, StreamWeights};
-use rinsw::detector::score::{predict, Confusion, Profile, Truth};
+use rinsw::detector::score::{Confusion, Profile, Truth};
 use rinsw::detector::{Detector, Thresholds};
 use std::path::{Path, PathBuf};
 
@@ -22,28 +22,28 @@ fn shipped(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// Zero-velocity precision and recall of `model` over `drives` (pooled) with z^VEL threshold
-/// `vel`.
-fn zero_velocity(model: &str, drives: &[PathBuf], vel: f32) -> (f64, f64) {
-    let path = shipped(model);
-    let model = Model::load(&path).unwrap_or_else(|e| panic!("{e}"));
-    let mut det = LstmDetector::new(model).unwrap_or_else(|e| panic!("{e}"));
-    let th = Thresholds {
-        vel,
-        ..Thresholds::default()
-    };
+/// Zero-velocity precision and recall of the shipped default model over `drives` (pooled) at
+/// the thresholds stored in the file, scored inside the pipeline as the daemon runs it (the
+/// static test gives the detector its at-rest reference).
+fn zero_velocity(drives: &[PathBuf]) -> (f64, f64) {
+    let path = shipped("rinsw-default.safetensors");
+    let load = || Model::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let th: Thresholds = load().net.cfg.thresholds;
     let mut c = Confusion::default();
     for drive in drives {
         let seq = dataset::load(drive).unwrap_or_else(|e| panic!("{e}"));
         let truth = Truth::of(&seq, &LabelConfig::for_sequence(&seq));
-        det.reset();
-        let one = truth.confusion(&predict(&mut det, &seq.imu, &th), Profile::Vel);
+        let det = LstmDetector::new(load()).unwrap_or_else(|e| panic!("{e}"));
+        let scores = rinsw::replay::pipeline_scores(&seq.imu, Box::new(det), th);
+        let flags: Vec<_> = scores.iter().map(|s| th.flags(s)).collect();
+        let one = truth.confusion(&flags, Profile::Vel);
         println!("{} on {}: {one:?}", path.display(), drive.display());
         c += one;
     }
     println!(
-        "{} pooled: precision {:.3} recall {:.3}",
+        "{} pooled at z_vel threshold {:.2}: precision {:.3} recall {:.3}",
         path.display(),
+        th.vel,
         c.precision(),
         c.recall()
     );
@@ -51,18 +51,21 @@ fn zero_velocity(model: &str, drives: &[PathBuf], vel: f32) -> (f64, f64) {
 }
 
 #[test]
-fn the_wid_model_finds_the_stops_of_a_held_out_wid_trial() {
+fn the_default_model_finds_the_stops_of_the_held_out_wid_trials() {
     let Some(d) = data() else { return };
-    // Measured 0.814 / 0.874 (ideal AMVD, tuned on this very trial: 0.742 / 0.834).
-    let (p, r) = zero_velocity("wid-xsens-dot.safetensors", &[d.join("wid/trial09")], 0.5);
-    assert!(p >= 0.78 && r >= 0.84, "precision {p:.3}, recall {r:.3}");
+    // Trials 09 and 10 pooled, at the stored 0.80: measured 0.961 / 0.895 (ideal AMVD, tuned
+    // on these very trials: 0.330 / 1.000; the removed per-vehicle WID model found no stop of
+    // trial10 at any threshold).
+    let (p, r) = zero_velocity(&[d.join("wid/trial09"), d.join("wid/trial10")]);
+    assert!(p >= 0.9 && r >= 0.8, "precision {p:.3}, recall {r:.3}");
 }
 
 #[test]
 fn the_default_model_finds_the_held_out_kitti_stops() {
     let Some(d) = data() else { return };
-    // The 7 held-out KITTI drives with stops, at the stored 0.95: measured 0.969 / 0.542
-    // (ideal AMVD, tuned on these drives: 0.948 / 0.805; the previous default 0.919 / 0.505).
+    // The 7 held-out KITTI drives with stops, at the stored 0.80: measured 1.000 / 0.532
+    // (ideal AMVD, tuned on these drives: 0.948 / 0.805; the KITTI-only raw-input model before
+    // it 0.969 / 0.542).
     let drives: Vec<PathBuf> = [
         "2011_09_26_drive_0009",
         "2011_09_26_drive_0051",
@@ -75,7 +78,7 @@ fn the_default_model_finds_the_held_out_kitti_stops() {
     .iter()
     .map(|n| d.join("kitti").join(n))
     .collect();
-    let (p, r) = zero_velocity("rinsw-default.safetensors", &drives, 0.95);
+    let (p, r) = zero_velocity(&drives);
     assert!(p >= 0.95 && r >= 0.5, "precision {p:.3}, recall {r:.3}");
 }
 
@@ -87,7 +90,7 @@ fn bf16_weights_keep_the_default_models_scores_on_a_real_drive() {
     let mut exact = LstmDetector::new(load()).unwrap_or_else(|e| panic!("{e}"));
     let mut half =
         LstmDetector::with_weights(load(), StreamWeights::Bf16).unwrap_or_else(|e| panic!("{e}"));
-    let th = Thresholds::default();
+    let th = load().net.cfg.thresholds;
     // A drive with a long stop (0051) and one whose stop scores near the threshold (0018).
     let (mut worst, mut differ, mut n) = (0f32, 0usize, 0usize);
     for name in ["2011_09_26_drive_0051", "2011_09_30_drive_0018"] {
@@ -109,7 +112,8 @@ fn bf16_weights_keep_the_default_models_scores_on_a_real_drive() {
         worst > 0.0,
         "the bf16 path computed exactly the f32 scores: not rounded?"
     );
-    // Measured 1.4e-2 and 20 of 33245 (each drive from the zero state).
+    // Measured 4.7e-3 and 0 of 33245 (each drive from the zero state; the raw-input model
+    // before it: 1.4e-2 and 20).
     assert!(
         worst < 0.05 && (differ as f64) < 1e-3 * n as f64,
         "{worst} / {differ} of {n}"

@@ -130,5 +130,26 @@ fn run_from_a_log_equals_the_offline_pipeline() {
         worst <= 0.0006,
         "{worst} m exceeds the 1 mm output quantisation"
     );
+
+    // The at-rest reference of the stop the daemon initialised on is in the state file, and a
+    // restart starts from it.
+    let saved = rinsw::daemon::state::load(&cfg.daemon.state_file)
+        .expect("state file")
+        .expect("written at shutdown");
+    let reference = saved.rest_reference.expect("a reference in the state file");
+    assert_eq!(
+        Some(&reference),
+        pipeline.reference(),
+        "the offline pipeline's"
+    );
+    println!(
+        "at-rest reference from the stop ending at {:.2} s: gyro {:.2e} rad/s, acc {:.2e} m/s²",
+        reference.t,
+        reference.gyro_spread(),
+        reference.acc_spread()
+    );
+    let (restarted, warm) = rinsw::daemon::run::build_gateway(&cfg).expect("gateway");
+    assert!(warm);
+    assert_eq!(restarted.pipeline().reference(), Some(&reference));
     let _ = std::fs::remove_dir_all(input.parent().expect("dir"));
 }
