@@ -120,7 +120,7 @@ impl DetectorSpec {
 pub enum InitChoice {
     /// `stop` where the drive starts stopped, `truth` otherwise.
     Auto,
-    /// Self-initialise on the first stop the static test finds (≥ `[init] min_stop_s`, 1.5 s by
+    /// Self-initialise on the first stop the static test finds (≥ `[pipeline.init] min_stop_s`, 1.5 s by
     /// default; heading and position from ground truth).
     Stop,
     /// Attitude, velocity and position from ground truth at the first sample, biases zero
