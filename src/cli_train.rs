@@ -241,7 +241,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         Some(p) => {
             let m = crate::detector::lstm::Model::load(p)?;
             eprintln!(
-                "fine-tuning {} ({:?} inputs, hidden {}), {:.0} min at most",
+                "fine-tuning {} ({:?} inputs, hidden {}), {:.1} min at most",
                 p.display(),
                 m.net.cfg.inputs,
                 m.net.cfg.hidden,
