@@ -754,9 +754,10 @@ fn train_from(
 
 /// Thresholds for z^VEL and z^ANG chosen on validation drives: for each, the smallest
 /// threshold in 0.50…0.99 whose precision on the validation blocks reaches `precision`
-/// (a false stop freezes the filter, a missed one only costs dead reckoning, paper Sec. IV-A);
-/// where none does, the one of `base`. z^LAT and z^UP keep `base`. Returns the thresholds and,
-/// per profile, the validation precision and recall at the chosen threshold.
+/// (a false stop freezes the filter, a missed one only costs dead reckoning, paper Sec. IV-A)
+/// while it still finds [`CALIBRATION_MIN_RECALL`] of them; where none does, the one of
+/// `base`. z^LAT and z^UP keep `base`. Returns the thresholds and, per profile, the validation
+/// precision and recall at the chosen threshold.
 pub fn calibrate_thresholds(
     model: &Model,
     val: &[TrainSeq],
@@ -776,44 +777,45 @@ pub fn calibrate_thresholds(
             }
         }
     }
-    let pr = |k: usize, th: f32| {
-        let (mut tp, mut fp, mut fn_) = (0u64, 0u64, 0u64);
-        for &(sc, y) in &pairs[k] {
-            match (sc >= th, y) {
-                (true, true) => tp += 1,
-                (true, false) => fp += 1,
-                (false, true) => fn_ += 1,
-                _ => {}
-            }
-        }
-        let p = if tp + fp > 0 {
-            tp as f64 / (tp + fp) as f64
-        } else {
-            f64::NAN
-        };
-        let r = if tp + fn_ > 0 {
-            tp as f64 / (tp + fn_) as f64
-        } else {
-            f64::NAN
-        };
-        (p, r, tp)
-    };
-    let choose = |k: usize, default: f32| {
-        let chosen = (50..=99)
-            .map(|c| c as f32 / 100.0)
-            .find(|&th| {
-                let (p, _, tp) = pr(k, th);
-                tp > 0 && p >= precision
-            })
-            .unwrap_or(default);
-        let (p, r, _) = pr(k, chosen);
-        (chosen, (p, r))
-    };
-    let (vel, vel_pr) = choose(0, base.vel);
-    let (ang, ang_pr) = choose(1, base.ang);
+    let (vel, vel_pr) = choose_threshold(&pairs[0], precision, base.vel);
+    let (ang, ang_pr) = choose_threshold(&pairs[1], precision, base.ang);
     let out = Thresholds { vel, ang, ..base };
     let stats = [vel_pr, ang_pr];
     Ok((out, stats))
+}
+
+/// The least validation recall a calibrated threshold must keep: with noisy labels the
+/// precision target can be met only by flagging a handful of blocks, which says nothing.
+pub const CALIBRATION_MIN_RECALL: f64 = 0.5;
+
+/// Validation precision and recall of flagging `score ≥ th` over (score, label) pairs
+/// (NaN where undefined), and the true positives.
+fn precision_recall(pairs: &[(f32, bool)], th: f32) -> (f64, f64, u64) {
+    let (mut tp, mut fp, mut fn_) = (0u64, 0u64, 0u64);
+    for &(sc, y) in pairs {
+        match (sc >= th, y) {
+            (true, true) => tp += 1,
+            (true, false) => fp += 1,
+            (false, true) => fn_ += 1,
+            _ => {}
+        }
+    }
+    let ratio = |a: u64, b: u64| if b > 0 { a as f64 / b as f64 } else { f64::NAN };
+    (ratio(tp, tp + fp), ratio(tp, tp + fn_), tp)
+}
+
+/// The smallest threshold in 0.50…0.99 reaching `precision` at a recall of at least
+/// [`CALIBRATION_MIN_RECALL`] on `pairs`, else `default`; with its precision and recall.
+fn choose_threshold(pairs: &[(f32, bool)], precision: f64, default: f32) -> (f32, (f64, f64)) {
+    let chosen = (50..=99)
+        .map(|c| c as f32 / 100.0)
+        .find(|&th| {
+            let (p, r, tp) = precision_recall(pairs, th);
+            tp > 0 && p >= precision && r >= CALIBRATION_MIN_RECALL
+        })
+        .unwrap_or(default);
+    let (p, r, _) = precision_recall(pairs, chosen);
+    (chosen, (p, r))
 }
 
 fn snapshot(model: &Model) -> Result<Vec<(String, Tensor)>, ModelError> {
@@ -837,6 +839,33 @@ fn restore(model: &Model, snap: &[(String, Tensor)]) -> Result<(), ModelError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn calibration_needs_the_precision_and_half_the_stops() {
+        // 10 stop blocks scoring 0.55, 0.595, …, 0.955 and 10 moving blocks: 8 at 0.52, 2 at 0.90.
+        let mut pairs: Vec<(f32, bool)> =
+            (0..10).map(|k| (0.55 + 0.045 * k as f32, true)).collect();
+        pairs.extend((0..8).map(|_| (0.52, false)));
+        pairs.extend((0..2).map(|_| (0.90, false)));
+        // Precision 0.8: 0.53 flags all ten stops and the two loud moving blocks (10/12).
+        let (th, (p, r)) = choose_threshold(&pairs, 0.8, 0.95);
+        assert!(
+            (th - 0.53).abs() < 1e-6 && (p - 10.0 / 12.0).abs() < 1e-9 && r == 1.0,
+            "{th} {p} {r}"
+        );
+        // Precision 0.99 is first reached at 0.91, where 2 stops of 10 are left: refused, the
+        // default is kept.
+        let (p91, r91, _) = precision_recall(&pairs, 0.91);
+        assert!(p91 == 1.0 && (r91 - 0.2).abs() < 1e-9, "{p91} {r91}");
+        let (th, (_, r)) = choose_threshold(&pairs, 0.99, 0.95);
+        assert_eq!(th, 0.95);
+        assert!((r - 0.1).abs() < 1e-9, "{r}");
+        // No stop at all: the default, with no recall.
+        let none: Vec<(f32, bool)> = (0..5).map(|_| (0.9, false)).collect();
+        let (th, (p, r)) = choose_threshold(&none, 0.9, 0.9);
+        assert_eq!(th, 0.9);
+        assert!(p == 0.0 && r.is_nan(), "{p} {r}");
+    }
     use crate::detector::features::sequence_features;
     use crate::sim::{simulate, urban_drive, ImuErrors};
 
