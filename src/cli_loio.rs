@@ -47,6 +47,10 @@ pub struct LoioArgs {
     /// Time budget per model, minutes.
     #[arg(long, default_value_t = 25.0)]
     pub minutes: f64,
+    /// Extra z_vel loss weight within 2 s of a stop's start or end, where a car creeps
+    /// (1 = none, the shipped recipe).
+    #[arg(long, default_value_t = 1.0)]
+    pub boundary_weight: f32,
     /// Score the models already in --out instead of training them.
     #[arg(long)]
     pub reuse: bool,
@@ -143,7 +147,10 @@ pub fn loio_cmd(a: LoioArgs) -> Result<()> {
                 spectra: others.clone(),
                 mount_deg: 10.0,
             };
-            let cfg = training_config(a.seed, a.max_epochs, a.minutes);
+            let cfg = TrainConfig {
+                boundary_weight: a.boundary_weight,
+                ..training_config(a.seed, a.max_epochs, a.minutes)
+            };
             let command = std::env::args().collect::<Vec<_>>().join(" ");
             fit_and_save(None, train.clone(), val, &sim, &cfg, 0.0, &model, &command)?;
         }
