@@ -84,10 +84,10 @@ pub struct TrainArgs {
     pub min_epochs: Option<usize>,
     #[arg(long, default_value_t = 40)]
     pub batches_per_epoch: usize,
-    /// Choose the z_vel / z_ang thresholds on the validation drives for this precision, at a
-    /// validation recall of at least 0.5 (else the paper's 0.95 is kept; 0 keeps it, or with
-    /// --init-from the model's). Default 0.99; with
-    /// --init-from 0: the fine-tuned model keeps its thresholds.
+    /// Choose the z_vel / z_ang thresholds on the validation drives for this precision at a
+    /// validation recall of at least 0.5; where none reaches it, and with 0, the thresholds
+    /// are kept (the paper's 0.95, or with --init-from the model's). Default 0.99; 0 with
+    /// --init-from.
     #[arg(long)]
     pub calibrate_precision: Option<f64>,
     /// Scale of the augmentation amounts (0 turns augmentation off).

@@ -33,6 +33,7 @@ use super::features::{
 };
 use super::invariant::{INVARIANT_FEATURES, STEP_S};
 use super::lstm::{lock_vars, Arch, Model, ModelConfig, ModelError};
+use super::score::Confusion;
 use super::Thresholds;
 use crate::dataset::labels::{ground_truth_labels, labelled, long_stops, LabelConfig};
 use crate::dataset::Sequence;
@@ -788,20 +789,18 @@ pub fn calibrate_thresholds(
 /// precision target can be met only by flagging a handful of blocks, which says nothing.
 pub const CALIBRATION_MIN_RECALL: f64 = 0.5;
 
-/// Validation precision and recall of flagging `score ≥ th` over (score, label) pairs
-/// (NaN where undefined), and the true positives.
-fn precision_recall(pairs: &[(f32, bool)], th: f32) -> (f64, f64, u64) {
-    let (mut tp, mut fp, mut fn_) = (0u64, 0u64, 0u64);
+/// The confusion of flagging `score ≥ th` over (score, label) pairs.
+fn confusion_at(pairs: &[(f32, bool)], th: f32) -> Confusion {
+    let mut c = Confusion::default();
     for &(sc, y) in pairs {
         match (sc >= th, y) {
-            (true, true) => tp += 1,
-            (true, false) => fp += 1,
-            (false, true) => fn_ += 1,
-            _ => {}
+            (true, true) => c.tp += 1,
+            (true, false) => c.fp += 1,
+            (false, true) => c.fn_ += 1,
+            (false, false) => c.tn += 1,
         }
     }
-    let ratio = |a: u64, b: u64| if b > 0 { a as f64 / b as f64 } else { f64::NAN };
-    (ratio(tp, tp + fp), ratio(tp, tp + fn_), tp)
+    c
 }
 
 /// The smallest threshold in 0.50…0.99 reaching `precision` at a recall of at least
@@ -810,12 +809,12 @@ fn choose_threshold(pairs: &[(f32, bool)], precision: f64, default: f32) -> (f32
     let chosen = (50..=99)
         .map(|c| c as f32 / 100.0)
         .find(|&th| {
-            let (p, r, tp) = precision_recall(pairs, th);
-            tp > 0 && p >= precision && r >= CALIBRATION_MIN_RECALL
+            let c = confusion_at(pairs, th);
+            c.tp > 0 && c.precision() >= precision && c.recall() >= CALIBRATION_MIN_RECALL
         })
         .unwrap_or(default);
-    let (p, r, _) = precision_recall(pairs, chosen);
-    (chosen, (p, r))
+    let c = confusion_at(pairs, chosen);
+    (chosen, (c.precision(), c.recall()))
 }
 
 fn snapshot(model: &Model) -> Result<Vec<(String, Tensor)>, ModelError> {
@@ -855,7 +854,8 @@ mod tests {
         );
         // Precision 0.99 is first reached at 0.91, where 2 stops of 10 are left: refused, the
         // default is kept.
-        let (p91, r91, _) = precision_recall(&pairs, 0.91);
+        let c91 = confusion_at(&pairs, 0.91);
+        let (p91, r91) = (c91.precision(), c91.recall());
         assert!(p91 == 1.0 && (r91 - 0.2).abs() < 1e-9, "{p91} {r91}");
         let (th, (_, r)) = choose_threshold(&pairs, 0.99, 0.95);
         assert_eq!(th, 0.95);

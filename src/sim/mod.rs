@@ -190,10 +190,10 @@ pub fn simulate_imu(
         let mut body_rate = gyro;
         let mut rocking = Vector3::zeros();
         if let Some(v) = &mut vibration {
-            let d = v.step(cur.v.norm()).all_and_body();
-            gyro_body += Vector3::new(d.0[0], d.0[1], d.0[2]);
-            acc_body += Vector3::new(d.0[3], d.0[4], d.0[5]);
-            rocking = Vector3::from(d.1);
+            let d = v.step(cur.v.norm());
+            gyro_body += Vector3::new(d.all[0], d.all[1], d.all[2]);
+            acc_body += Vector3::new(d.all[3], d.all[4], d.all[5]);
+            rocking = Vector3::from(d.body_rate);
             body_rate += rocking;
         }
         let (gyro_meas, acc_meas) =

@@ -500,12 +500,6 @@ pub struct Shake {
     pub body_rate: [f64; 3],
 }
 
-impl Shake {
-    pub fn all_and_body(self) -> ([f64; 6], [f64; 3]) {
-        (self.all, self.body_rate)
-    }
-}
-
 /// The running vibration source: per channel and band, two unit-deviation band processes
 /// (idle, moving) from seeded white noise.
 pub struct Vibration {
