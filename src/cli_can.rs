@@ -5,11 +5,15 @@
 //! `t` as written in the log, `bus` the interface, `id` hex with `0x` (3 digits standard, 8
 //! extended), `value` the physical value as a plain decimal number (`raw * factor + offset`
 //! in f64, printed shortest-round-trip like Python's repr; integers with factor 1 and offset 0
-//! exactly), the raw number for enumerated (`VAL_`) signals, only the signals active for the
-//! frame's multiplexer value. Frames the DBC does not know, or with a wrong DLC, are counted and
-//! reported on stderr, never guessed at.
+//! exactly), only the signals active for the frame's multiplexer value. Enumerated (`VAL_`)
+//! signals are numbers too: the physical value, which is the raw number when the signal is not
+//! scaled (nearly always), and `raw * factor + offset` when it is, as cantools decodes with
+//! `decode_choices=False`; the text output adds the choice's name. Names are the DBC's full
+//! names (`System*LongSymbol` attributes). Frames the DBC does not know, or with a wrong DLC,
+//! are counted and reported on stderr, never guessed at. CAN FD frames decode like classical
+//! ones.
 
-use crate::can::codec::{CodecConfig, ImuEncoder};
+use crate::can::codec::ImuEncoder;
 use crate::can::dbc::{Database, Decoded, FrameError, MessageDef};
 use crate::can::log::{self, Iface, LogReader, LogRecord, Policy};
 use crate::can::{id_hex, CanFrame};
@@ -24,7 +28,12 @@ use std::path::{Path, PathBuf};
 pub struct EncodeArgs {
     /// A sequence folder (imu.csv + gt.csv, or KAIST Complex Urban).
     pub sequence: PathBuf,
-    /// DBC with the IMU input messages (default: the built-in dbc/rinsw.dbc).
+    /// Configuration file whose `[can]` mapping and `daemon.input_dbc` are used, so the log is
+    /// what `rinsw run --config` with the same file reads (default: the built-in mapping).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// DBC with the IMU input messages (default: the config's `daemon.input_dbc`, else the
+    /// built-in dbc/rinsw.dbc).
     #[arg(long)]
     pub dbc: Option<PathBuf>,
     /// Output candump -L log.
@@ -62,6 +71,9 @@ pub struct DecodeArgs {
     pub out: Option<PathBuf>,
 }
 
+/// Warnings printed in full up to this many; the rest are counted.
+const MAX_WARNINGS_SHOWN: usize = 20;
+
 fn load_dbc(path: Option<&Path>) -> Result<Database> {
     let db = match path {
         Some(p) => Database::load(p)?,
@@ -69,21 +81,35 @@ fn load_dbc(path: Option<&Path>) -> Result<Database> {
     };
     if !db.warnings.is_empty() {
         eprintln!(
-            "{}: {} warning(s) while loading; first: {}",
+            "{}: {} warning(s) while loading:",
             db.source,
-            db.warnings.len(),
-            db.warnings[0]
+            db.warnings.len()
         );
+        for w in db.warnings.iter().take(MAX_WARNINGS_SHOWN) {
+            eprintln!("  warning: {w}");
+        }
+        if db.warnings.len() > MAX_WARNINGS_SHOWN {
+            eprintln!("  ... and {} more", db.warnings.len() - MAX_WARNINGS_SHOWN);
+        }
     }
     Ok(db)
 }
 
 pub fn encode_cmd(a: EncodeArgs) -> Result<()> {
-    let db = load_dbc(a.dbc.as_deref())?;
+    let cfg = match &a.config {
+        Some(p) => Some(crate::config::Config::load(Some(p))?),
+        None => None,
+    };
+    let dbc = a
+        .dbc
+        .clone()
+        .or_else(|| cfg.as_ref().and_then(|c| c.daemon.input_dbc.clone()));
+    let db = load_dbc(dbc.as_deref())?;
+    let codec = cfg.map(|c| c.can).unwrap_or_default();
     let seq = dataset::load(&a.sequence)?;
     let iface = Iface::new(&a.iface)
         .with_context(|| format!("interface name '{}': 1-15 printable characters", a.iface))?;
-    let mut enc = ImuEncoder::new(&db, &CodecConfig::default())?;
+    let mut enc = ImuEncoder::new(&db, &codec)?;
     let imu = log::imu_records(&mut enc, &seq.imu, iface)
         .with_context(|| format!("{}: encoding the IMU samples", seq.name))?;
     let n_imu = imu.len();
@@ -113,8 +139,8 @@ fn report_skips<R>(r: &LogReader<R>) {
     let s = r.skipped;
     if s.total() > 0 {
         eprintln!(
-            "skipped lines: {} malformed, {} CAN FD, {} remote, {} error frames",
-            s.malformed, s.fd, s.remote, s.error_frames
+            "skipped lines: {} malformed, {} remote, {} error frames",
+            s.malformed, s.remote, s.error_frames
         );
     }
     if let Some(e) = &r.first_error {
@@ -122,10 +148,10 @@ fn report_skips<R>(r: &LogReader<R>) {
     }
 }
 
-/// `value` of the CSV: raw for enumerations, exact integers where no scaling applies.
+/// `value` of the CSV: the physical value; exact integers where no scaling applies.
 pub fn format_value(m: &MessageDef, d: &Decoded) -> String {
     let s = &m.signals[d.signal];
-    if s.is_enum() || (s.factor == 1.0 && s.offset == 0.0) {
+    if s.factor == 1.0 && s.offset == 0.0 {
         if let Some(v) = d.raw.as_i128() {
             return v.to_string();
         }
@@ -144,7 +170,7 @@ pub fn format_value(m: &MessageDef, d: &Decoded) -> String {
 fn wanted(filter: &[String], m: &MessageDef) -> bool {
     filter.is_empty()
         || filter.iter().any(|f| {
-            *f == *m.name || {
+            m.is_named(f) || {
                 let h = f.trim_start_matches("0x").trim_start_matches("0X");
                 u32::from_str_radix(h, 16).is_ok_and(|id| id == m.id && f.starts_with("0x"))
             }
@@ -185,7 +211,7 @@ pub fn decode_cmd(a: DecodeArgs) -> Result<()> {
                     if !wanted(&a.messages, m) {
                         continue;
                     }
-                    if r.frame.len as usize > m.size {
+                    if r.frame.len as usize > m.frame_len() {
                         *longer.entry(m.name.to_string()).or_default() += 1;
                     }
                     decoded += 1;
@@ -292,7 +318,7 @@ mod tests {
     use super::*;
     use crate::can::codec::{NavEncoder, NavEncoderConfig};
 
-    /// CSV values: raw numbers for enumerations, exact integers, plain decimals otherwise.
+    /// CSV values: exact integers where nothing is scaled (enumerations too), plain decimals otherwise.
     #[test]
     fn csv_values_follow_the_convention() {
         let db = Database::rinsw().expect("built-in DBC");
@@ -312,11 +338,7 @@ mod tests {
             let d = out.iter().find(|d| d.signal == i).expect("decoded");
             format_value(m, d)
         };
-        assert_eq!(
-            value("Detector"),
-            "2",
-            "enumerated: the raw number, not 'Lstm'"
-        );
+        assert_eq!(value("Detector"), "2", "enumerated: the number, not 'Lstm'");
         assert_eq!(value("NavTime"), "1234.5678");
         assert_eq!(value("Crc"), "0");
         let _ = NavEncoder::new(&db, NavEncoderConfig::default()).expect("encoder");

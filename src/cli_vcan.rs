@@ -59,7 +59,7 @@ pub fn play_cmd(a: PlayArgs) -> Result<()> {
     Ok(())
 }
 
-fn open_or_explain(ifname: &str) -> Result<socketcan::CanSocket> {
+fn open_or_explain(ifname: &str) -> Result<socketcan::CanFdSocket> {
     use socketcan::Socket;
     if !socket::interface_present(ifname) {
         bail!(
@@ -67,7 +67,7 @@ fn open_or_explain(ifname: &str) -> Result<socketcan::CanSocket> {
              or run the vcan suite in a VM with `vcan-scripts/run-tests.sh`"
         );
     }
-    socketcan::CanSocket::open(ifname).with_context(|| format!("opening {ifname}"))
+    socketcan::CanFdSocket::open(ifname).with_context(|| format!("opening {ifname}"))
 }
 
 fn stop_on_signals() -> Result<Arc<AtomicBool>> {

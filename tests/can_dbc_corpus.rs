@@ -63,7 +63,7 @@ fn every_corpus_dbc_loads_without_a_panic() {
                         "ID with bit 29/30 set, message skipped"
                     } else if w.contains("already defined") {
                         "duplicate ID, later message skipped"
-                    } else if w.starts_with("signal") {
+                    } else if w.starts_with("signal") || w.contains(": signal ") {
                         "signal dropped or never active"
                     } else {
                         "other"

@@ -1,8 +1,10 @@
 //! A real KITTI drive through CAN and back: encode imu.csv per dbc/rinsw.dbc, write and read
 //! the candump log (with the comma2k19 RAV4 bus as background traffic), assemble samples, and
 //! compare with the drive within the DBC's quantisation. Also the `encode` / `decode` commands'
-//! files and CSV conventions. Skips with a reason when `../shared/data` is absent.
+//! files and CSV conventions, and `encode --config` for another IMU's (CAN FD) DBC. Skips with
+//! a reason when `../shared/data` is absent.
 
+mod fd_imu;
 mod shared_data;
 
 use rinsw::can::codec::{CodecConfig, ImuAssembler, ImuEncoder, Outcome};
@@ -131,5 +133,73 @@ fn encode_and_decode_commands_write_the_conventional_files() {
             "plain decimal: {l}"
         );
     }
+    let _ = std::fs::remove_dir_all(&tmp);
+}
+
+/// Run the binary; panics with its stderr unless it succeeds.
+fn rinsw_ok(args: &[&std::ffi::OsStr]) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rinsw"))
+        .args(args)
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "rinsw {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// `encode --config` writes the frames of the config's IMU mapping (here a CAN FD IMU's DBC), and
+/// `run --config` with the same file reads every sample back from them.
+#[test]
+fn encode_with_a_config_writes_what_run_with_that_config_reads() {
+    let Some(d) = data() else { return };
+    let tmp = std::env::temp_dir().join(format!("rinsw-encode-config-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).expect("tmp dir");
+    let dbc = tmp.join("fd_imu.dbc");
+    std::fs::write(&dbc, fd_imu::DBC).expect("dbc");
+    let cfg = tmp.join("fd_imu.toml");
+    // The state file in the scratch folder, not /var/lib/rinsw.
+    let state = format!(
+        "[daemon]\nstate_file = {:?}\n",
+        tmp.join("state.json").display().to_string()
+    );
+    std::fs::write(&cfg, fd_imu::config(&dbc).replace("[daemon]\n", &state)).expect("config");
+    let seq = d.join("kitti/2011_09_26_drive_0009");
+    let logp = tmp.join("fd.log");
+    rinsw_ok(&[
+        "encode".as_ref(),
+        seq.as_os_str(),
+        "--config".as_ref(),
+        cfg.as_os_str(),
+        "-o".as_ref(),
+        logp.as_os_str(),
+    ]);
+    let n_imu = dataset::load(&seq).expect("loads").imu.len();
+    let text = std::fs::read_to_string(&logp).expect("log");
+    let fd_lines = text.lines().filter(|l| l.contains(" 610##1")).count();
+    assert_eq!(fd_lines, n_imu, "one 32-byte FD frame of 0x610 per sample");
+    assert_eq!(
+        text.lines().count(),
+        n_imu,
+        "nothing of the default mapping"
+    );
+    let summary = tmp.join("summary.json");
+    let nav = tmp.join("nav.log");
+    rinsw_ok(&[
+        "run".as_ref(),
+        "--config".as_ref(),
+        cfg.as_os_str(),
+        "--input-log".as_ref(),
+        logp.as_os_str(),
+        "--output-log".as_ref(),
+        nav.as_os_str(),
+        "--summary".as_ref(),
+        summary.as_os_str(),
+    ]);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("json");
+    assert_eq!(s["gateway"]["samples"].as_u64(), Some(n_imu as u64), "{s}");
+    assert_eq!(s["assembler"]["rejected_dlc"].as_u64(), Some(0), "{s}");
     let _ = std::fs::remove_dir_all(&tmp);
 }

@@ -9,6 +9,8 @@
 //! anywhere); `vcan-scripts/run-tests.sh` sets RINSW_VCAN_REQUIRED=1, under which a missing
 //! interface fails, and runs them on this kernel or inside a VM.
 
+mod fd_imu;
+
 use rinsw::can::codec::{AssemblerCounters, CodecConfig, ImuAssembler, ImuEncoder};
 use rinsw::can::codec::{NavDecoder, NavDecoderCounters, NavRecord, Outcome};
 use rinsw::can::dbc::Database;
@@ -41,7 +43,7 @@ fn bus(scenario: &str) -> Option<MutexGuard<'static, ()>> {
     let why = if !socket::interface_present(IF) {
         Some(format!("no {IF} interface"))
     } else {
-        socketcan::CanSocket::open(IF)
+        socketcan::CanFdSocket::open(IF)
             .err()
             .map(|e| format!("{IF} cannot be opened: {e}"))
     };
@@ -190,7 +192,7 @@ impl Listener {
 
 fn play(records: &[LogRecord]) -> socket::PlayStats {
     use socketcan::Socket;
-    let sock = socketcan::CanSocket::open(IF).expect("player socket");
+    let sock = socketcan::CanFdSocket::open(IF).expect("player socket");
     socket::play(&sock, records, Pace::Original, &AtomicBool::new(false)).expect("play")
 }
 
@@ -898,6 +900,49 @@ fn nan_payloads_of_a_float_imu_are_rejected_and_counted() {
     assert_eq!(
         run.off.outputs.len(),
         records.len() / 4 - n_poisoned as usize
+    );
+    assert!(run.decoded.last().is_some_and(|r| r.running));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// CAN FD input on real SocketCAN: the IMU's 32-byte FD frames reach the daemon (an FD socket)
+/// whole, and it navigates on them exactly as the offline pipeline does.
+#[test]
+fn can_fd_imu_frames_are_read_from_the_bus() {
+    let scenario = "can-fd-imu";
+    let Some(_bus) = bus(scenario) else { return };
+    let Some(drive) = drive(scenario) else { return };
+    let dir = tmpdir(scenario);
+    let dbc_path = dir.join("fd_imu.dbc");
+    std::fs::write(&dbc_path, fd_imu::DBC).expect("dbc");
+    let cfg_path = dir.join("fd_imu.toml");
+    std::fs::write(&cfg_path, fd_imu::config(&dbc_path)).expect("config");
+    let cfg = Config::load_with_env(Some(&cfg_path), std::iter::empty()).expect("config loads");
+    let db = Database::load(&dbc_path).expect("fd dbc");
+    assert!(db.warnings.is_empty(), "{:?}", db.warnings);
+    let mut enc = ImuEncoder::new(&db, &cfg.can).expect("encoder");
+    let mut records = Vec::new();
+    for s in drive.samples.iter().filter(|s| s.t < 25.0) {
+        for f in enc.encode(s).expect("encodes").frames() {
+            assert!(f.fd.is_some() && f.len == 32, "an FD frame of 32 bytes");
+            records.push(stamp(s.t, *f));
+        }
+    }
+    let cfg_arg = cfg_path.display().to_string();
+    let daemon = start_daemon_with(&dir, "daemon", &["--config", &cfg_arg]);
+    let listener = listen();
+    let played = play(&records);
+    let run = finish_with(daemon, listener, offline_with(&cfg, &db, &records, cold()));
+    run.check_and_print(
+        scenario,
+        records.len() as u64,
+        played.sent,
+        "; CAN FD input",
+    );
+    assert_eq!(
+        run.off.outputs.len(),
+        records.len(),
+        "one sample per FD frame"
     );
     assert!(run.decoded.last().is_some_and(|r| r.running));
     let _ = std::fs::remove_dir_all(&dir);

@@ -7,7 +7,8 @@
 //!   in [`AssemblerCounters`] and never emitted: wrong DLC, duplicates, late frames of finished
 //!   groups, incomplete groups (dropped once a newer group completes or the slots run out),
 //!   NaN/Inf, values beyond the limits or at the raw extremes (a saturated sensor), time that
-//!   does not increase.
+//!   does not increase. Input messages may be CAN FD (up to 64 bytes): the frame must carry the
+//!   message's FD length; classical or FD framing itself is not checked.
 //! - [`ImuEncoder`]: the inverse, [`ImuSample`] → input frames (for `rinsw encode`, the demo, tests).
 //! - [`NavEncoder`]: [`NavOutput`] → the ten output messages of `dbc/rinsw.dbc`, with one alive
 //!   counter per cycle and a CRC-8/SAE-J1850 over ID and payload; values saturate to the
@@ -16,7 +17,7 @@
 //!   counters (a repeated counter is stale data, a jump is lost frames).
 
 use super::dbc::{Database, Raw, Saturation, SignalDef, ValueKind};
-use super::{id_hex, CanFrame};
+use super::{id_hex, CanFrame, FdFlags, MAX_PAYLOAD};
 use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::pipeline::{Counters, NavOutput, Status};
 use nalgebra::Vector3;
@@ -182,12 +183,13 @@ fn hint<'a>(want: &str, names: impl Iterator<Item = &'a str>) -> String {
         .unwrap_or_default()
 }
 
-/// The message and signal a configuration names, checked against the DBC.
+/// The message and signal a configuration names, checked against the DBC. Either name of a DBC
+/// with long names (`System*LongSymbol`) is accepted.
 fn find(db: &Database, message: &str, signal: &str) -> Result<(usize, SignalDef), CodecError> {
     let mi = db
         .messages
         .iter()
-        .position(|m| &*m.name == message)
+        .position(|m| m.is_named(message))
         .ok_or_else(|| CodecError::NoMessage {
             message: message.into(),
             db: db.source.to_string(),
@@ -262,7 +264,11 @@ const SLOTS: usize = 4;
 struct Part {
     id: u32,
     extended: bool,
+    /// The DBC message's size, and the payload length of its frames (larger for CAN FD
+    /// messages whose size is no FD length).
     size: usize,
+    frame_len: usize,
+    fd: bool,
     name: Arc<str>,
     counter: Option<SignalDef>,
 }
@@ -445,7 +451,7 @@ impl ImuAssembler {
                 Some(p) => format!(
                     "frame {} dlc {dlc}, expected {} ({} {}): rejected ({} so far)",
                     id_hex(p.id, p.extended),
-                    p.size,
+                    p.frame_len,
                     self.db,
                     p.name,
                     c.rejected_dlc
@@ -493,7 +499,9 @@ impl ImuAssembler {
             return Outcome::Ignored;
         };
         let part = &self.parts[k];
-        if frame.len as usize != part.size {
+        // Classical or FD framing is not checked: an IMU on an FD bus may send its 8-byte
+        // messages as FD frames whatever its DBC says; the length is what must match.
+        if frame.len as usize != part.frame_len {
             self.counters.rejected_dlc += 1;
             return Outcome::Rejected(Rejection::Dlc {
                 part: k as u8,
@@ -757,6 +765,8 @@ fn part_of_message(
         id: m.id,
         extended: m.extended,
         size: m.size,
+        frame_len: m.frame_len(),
+        fd: m.fd,
         name: m.name.clone(),
         counter,
     });
@@ -826,19 +836,14 @@ impl ImuEncoder {
     /// Values saturate to what the signals hold; NaN is an error.
     pub fn encode(&mut self, s: &ImuSample) -> Result<FrameSet, super::dbc::EncodeError> {
         let mut set = FrameSet {
-            frames: [CanFrame {
-                id: 0,
-                extended: false,
-                data: [0; 8],
-                len: 0,
-            }; 8],
+            frames: [CanFrame::blank(); 8],
             n: self.parts.len(),
         };
         let values = [s.gyro.x, s.gyro.y, s.gyro.z, s.acc.x, s.acc.y, s.acc.z];
         for (slot, &k) in self.order.iter().enumerate() {
             let p = &self.parts[k];
-            let mut data = [0u8; 8];
-            let payload = &mut data[..p.size.min(8)];
+            let mut data = [0u8; MAX_PAYLOAD];
+            let payload = &mut data[..p.size];
             if let (Some(c), Some(m)) = (&p.counter, self.modulus) {
                 c.encode_raw(payload, Raw::Unsigned(self.counter % m))?;
             }
@@ -870,7 +875,12 @@ impl ImuEncoder {
                 id: p.id,
                 extended: p.extended,
                 data,
-                len: p.size.min(8) as u8,
+                len: p.frame_len as u8,
+                // Bit rate switch on, as FD buses run their data phase faster.
+                fd: p.fd.then_some(FdFlags {
+                    brs: true,
+                    esi: false,
+                }),
             };
         }
         self.counter = self.counter.wrapping_add(1);
@@ -895,12 +905,13 @@ pub fn crc8_sae_j1850(bytes: impl IntoIterator<Item = u8>) -> u8 {
     crc ^ 0xFF
 }
 
-/// The CRC of an output frame: over the ID (low byte, high byte) and data bytes 1–7.
-pub fn nav_crc(id: u32, data: &[u8; 8]) -> u8 {
+/// The CRC of an output frame: over the ID (low byte, high byte) and the payload after byte 0
+/// (bytes 1–7 of the 8-byte navigation messages).
+pub fn nav_crc(id: u32, payload: &[u8]) -> u8 {
     crc8_sae_j1850(
         [id as u8, (id >> 8) as u8]
             .into_iter()
-            .chain(data[1..].iter().copied()),
+            .chain(payload.iter().skip(1).copied()),
     )
 }
 
@@ -1096,10 +1107,8 @@ impl NavEncoder {
     ) -> [CanFrame; 10] {
         let l = &self.l;
         let mut frames = [CanFrame {
-            id: 0,
-            extended: false,
-            data: [0; 8],
             len: 8,
+            ..CanFrame::blank()
         }; 10];
         for (f, id) in frames.iter_mut().zip(l.ids) {
             f.id = id;
@@ -1219,7 +1228,7 @@ impl NavEncoder {
         self.alive = (self.alive + 1) & 0x0F;
         for (k, f) in frames.iter_mut().enumerate() {
             let _ = l.alive[k].encode_raw(&mut f.data, Raw::Unsigned(alive as u64));
-            f.data[0] = nav_crc(f.id, &f.data);
+            f.data[0] = nav_crc(f.id, f.payload());
         }
         frames
     }
@@ -1372,7 +1381,7 @@ impl NavDecoder {
             self.counters.rejected_dlc += 1;
             return None;
         }
-        let d = &frame.data;
+        let d = frame.payload();
         if nav_crc(frame.id, d) != d[0] {
             self.counters.crc_errors += 1;
             return None;

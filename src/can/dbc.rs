@@ -13,11 +13,19 @@
 //! (Toyota's `0x40000682`, `VECTOR__INDEPENDENT_SIG_MSG`) is no CAN identifier: the message is
 //! skipped with a warning, never truncated onto another message's ID. Signals that cannot be
 //! decoded (size 0 or above 64, a float whose size is not 32/64, bits beyond the message) are
-//! dropped with a warning. So any DBC that parses loads; `warnings` says what was left out.
+//! dropped with a warning naming `file:line` and the signal. So any DBC that parses loads;
+//! `warnings` says what was left out.
+//!
+//! CAN FD: a message is FD when its `VFrameFormat` attribute says `StandardCAN_FD` or
+//! `ExtendedCAN_FD`, or when it is longer than 8 bytes (up to 64). Long names: Vector tools cut
+//! names at 32 characters and keep the full one in `SystemMessageLongSymbol`,
+//! `SystemSignalLongSymbol` and `SystemNodeLongSymbol`; the full name is the name here (as in
+//! cantools), and lookups accept either.
 
 use super::{id_hex, CanFrame, EXTENDED_ID_MASK, STANDARD_ID_MAX};
 use can_dbc::{MessageId, MultiplexIndicator, SignalExtendedValueType};
 use std::collections::HashMap;
+use std::fmt;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -210,7 +218,10 @@ pub struct MuxRule {
 /// One signal of a message.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SignalDef {
+    /// The full name: `SystemSignalLongSymbol` when the DBC has it, else the `SG_` name.
     pub name: Arc<str>,
+    /// The `SG_` name when a long name replaced it (Vector tools cut names at 32 characters).
+    pub short_name: Option<Arc<str>>,
     pub layout: BitLayout,
     /// Two's complement integer (`-` in the DBC).
     pub signed: bool,
@@ -234,6 +245,7 @@ impl SignalDef {
     pub fn integer(name: &str, layout: BitLayout, signed: bool, factor: f64, offset: f64) -> Self {
         Self {
             name: name.into(),
+            short_name: None,
             layout,
             signed,
             kind: ValueKind::Integer,
@@ -249,7 +261,12 @@ impl SignalDef {
         }
     }
 
-    /// Enumerated (has `VAL_` descriptions): decoders report the raw number.
+    /// Whether `name` is this signal's name or its short (`SG_`) name.
+    pub fn is_named(&self, name: &str) -> bool {
+        *self.name == *name || self.short_name.as_deref() == Some(name)
+    }
+
+    /// Enumerated (has `VAL_` descriptions).
     pub fn is_enum(&self) -> bool {
         !self.choices.is_empty()
     }
@@ -433,21 +450,44 @@ pub struct MessageDef {
     /// Identifier without flag bits.
     pub id: u32,
     pub extended: bool,
+    /// The full name: `SystemMessageLongSymbol` when the DBC has it, else the `BO_` name.
     pub name: Arc<str>,
-    /// Payload length in bytes (the DLC a frame must have).
+    /// The `BO_` name when a long name replaced it.
+    pub short_name: Option<Arc<str>>,
+    /// Payload length in bytes, as the DBC gives it.
     pub size: usize,
+    /// Sent as CAN FD frames: `VFrameFormat` is `StandardCAN_FD` / `ExtendedCAN_FD`, or the
+    /// message is longer than 8 bytes.
+    pub fd: bool,
     pub transmitter: Option<String>,
     pub signals: Vec<SignalDef>,
     pub comment: Option<String>,
 }
 
 impl MessageDef {
+    /// Index of the signal with this name (full or short).
     pub fn signal_index(&self, name: &str) -> Option<usize> {
-        self.signals.iter().position(|s| &*s.name == name)
+        self.signals.iter().position(|s| s.is_named(name))
     }
 
+    /// The signal with this name (full or short).
     pub fn signal(&self, name: &str) -> Option<&SignalDef> {
-        self.signals.iter().find(|s| &*s.name == name)
+        self.signals.iter().find(|s| s.is_named(name))
+    }
+
+    /// Whether `name` is this message's name or its short (`BO_`) name.
+    pub fn is_named(&self, name: &str) -> bool {
+        *self.name == *name || self.short_name.as_deref() == Some(name)
+    }
+
+    /// Payload length of the frames that carry it: the size, or for CAN FD the shortest FD
+    /// length that holds it (a 10-byte message travels in a 12-byte frame).
+    pub fn frame_len(&self) -> usize {
+        if self.fd {
+            super::fd_len(self.size).unwrap_or(self.size)
+        } else {
+            self.size
+        }
     }
 
     /// Is signal `i` present in this payload, given its multiplexor(s)?
@@ -599,12 +639,32 @@ impl Database {
 
     fn build(dbc: &can_dbc::Dbc, text: &str, source: &str) -> Self {
         let mut warnings = Vec::new();
-        let raw_ids = scan_message_ids(text);
+        let scan = scan_text(text);
+        let raw_ids = &scan.messages;
         let names_match = raw_ids.len() == dbc.messages.len()
             && raw_ids
                 .iter()
                 .zip(&dbc.messages)
-                .all(|((_, n), m)| *n == m.name);
+                .all(|(r, m)| r.name == m.name);
+        let fd_format = frame_formats(dbc);
+        let node_long: HashMap<&str, &str> = dbc
+            .attribute_values_node
+            .iter()
+            .filter(|a| a.name == "SystemNodeLongSymbol")
+            .filter_map(|a| Some((a.node_name.as_str(), attr_str(&a.value)?)))
+            .collect();
+        let message_long: HashMap<MessageId, &str> = dbc
+            .attribute_values_message
+            .iter()
+            .filter(|a| a.name == "SystemMessageLongSymbol")
+            .filter_map(|a| Some((a.message_id, attr_str(&a.value)?)))
+            .collect();
+        let signal_long: HashMap<(MessageId, &str), &str> = dbc
+            .attribute_values_signal
+            .iter()
+            .filter(|a| a.name == "SystemSignalLongSymbol")
+            .filter_map(|a| Some(((a.message_id, a.signal_name.as_str()), attr_str(&a.value)?)))
+            .collect();
 
         let mut choices: HashMap<(MessageId, &str), Vec<(i64, String)>> = HashMap::new();
         for vd in &dbc.value_descriptions {
@@ -653,16 +713,13 @@ impl Database {
         let mut messages = Vec::new();
         let mut index = HashMap::new();
         for (k, m) in dbc.messages.iter().enumerate() {
-            let raw = if names_match {
-                raw_ids[k].0
+            let scanned = if names_match {
+                raw_ids.get(k)
             } else {
-                // The scan and the parser disagree (unusual layout): fall back to the parser.
-                raw_ids
-                    .iter()
-                    .find(|(_, n)| *n == m.name)
-                    .map(|(r, _)| *r)
-                    .unwrap_or_else(|| m.id.raw() as u64)
+                // The scan and the parser disagree (unusual layout): find the message by name.
+                raw_ids.iter().find(|r| r.name == m.name)
             };
+            let raw = scanned.map_or(m.id.raw() as u64, |r| r.id);
             let Some((id, extended)) = classify_id(raw, &m.name, &mut warnings) else {
                 continue;
             };
@@ -683,7 +740,11 @@ impl Database {
                     .get(&(m.id, s.name.as_str()))
                     .copied()
                     .unwrap_or(ValueKind::Integer);
-                let Some(def) = signal_def(m, s, kind, size, &mut warnings) else {
+                let at = Where {
+                    source,
+                    line: scanned.and_then(|r| r.signal_line(&s.name)),
+                };
+                let Some(def) = signal_def(m, s, kind, size, at, &mut warnings) else {
                     continue;
                 };
                 let mut def = def;
@@ -698,12 +759,27 @@ impl Database {
                 signals.push(def);
             }
             resolve_multiplexing(dbc, m, &mut signals, &indicators, &mut warnings);
+            // Long names last: multiplexing and the lookups above go by the `SG_` names.
+            for sig in &mut signals {
+                let long = signal_long.get(&(m.id, &*sig.name)).copied();
+                if let Some(long) = long.filter(|l| **l != *sig.name) {
+                    sig.short_name = Some(std::mem::replace(&mut sig.name, long.into()));
+                }
+            }
+            let long = message_long.get(&m.id).copied().filter(|l| *l != m.name);
+            let transmitter = m.transmitter.as_ref().map(|t| {
+                node_long
+                    .get(t.as_str())
+                    .map_or_else(|| t.clone(), |l| l.to_string())
+            });
             let def = MessageDef {
                 id,
                 extended,
-                name: m.name.as_str().into(),
+                name: long.unwrap_or(&m.name).into(),
+                short_name: long.map(|_| m.name.as_str().into()),
                 size,
-                transmitter: m.transmitter.clone(),
+                fd: size > 8 || fd_format(m.id),
+                transmitter,
                 signals,
                 comment: msg_comments.get(&m.id).map(|c| c.to_string()),
             };
@@ -736,20 +812,22 @@ impl Database {
             .and_then(|i| self.messages.get(i))
     }
 
+    /// The message with this name (full or short).
     pub fn message_by_name(&self, name: &str) -> Option<&MessageDef> {
-        self.messages.iter().find(|m| &*m.name == name)
+        self.messages.iter().find(|m| m.is_named(name))
     }
 
-    /// The DLC check every decoder applies: a frame must carry exactly the message's size.
+    /// The DLC check every decoder applies: a frame must carry exactly the message's frame
+    /// length ([`MessageDef::frame_len`]).
     pub fn check_dlc(&self, m: &MessageDef, frame: &CanFrame) -> Result<(), FrameError> {
-        if frame.len as usize == m.size {
+        if frame.len as usize == m.frame_len() {
             Ok(())
         } else {
             Err(FrameError::Dlc {
                 id: frame.id,
                 extended: frame.extended,
                 dlc: frame.len,
-                expected: m.size,
+                expected: m.frame_len(),
                 db: self.source.clone(),
                 message: m.name.clone(),
             })
@@ -780,28 +858,96 @@ impl Database {
     }
 }
 
-/// `BO_ <id> <name>:` lines of the text, in order: the untruncated IDs.
-fn scan_message_ids(text: &str) -> Vec<(u64, &str)> {
-    let mut out = Vec::new();
-    for line in text.lines() {
-        let line = line.trim_start();
-        let Some(rest) = line.strip_prefix("BO_") else {
-            continue;
-        };
-        if !rest.starts_with([' ', '\t']) {
-            continue;
-        }
-        let mut it = rest.split_whitespace();
-        let (Some(id), Some(name)) = (it.next(), it.next()) else {
-            continue;
-        };
-        let Ok(id) = id.parse::<u64>() else {
-            continue;
-        };
-        let name = name.split(':').next().unwrap_or(name);
-        out.push((id, name));
+/// A `BO_` line of the text: the untruncated ID, and the `SG_` lines under it.
+struct ScannedMessage<'a> {
+    id: u64,
+    name: &'a str,
+    /// (signal name, 1-based line number).
+    signals: Vec<(&'a str, usize)>,
+}
+
+impl ScannedMessage<'_> {
+    fn signal_line(&self, name: &str) -> Option<usize> {
+        self.signals
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, l)| *l)
     }
-    out
+}
+
+/// What the text says beyond the parser's view: the `BO_` lines in order and their `SG_` lines.
+struct Scan<'a> {
+    messages: Vec<ScannedMessage<'a>>,
+}
+
+fn keyword<'a>(line: &'a str, kw: &str) -> Option<&'a str> {
+    let rest = line.trim_start().strip_prefix(kw)?;
+    rest.starts_with([' ', '\t']).then_some(rest)
+}
+
+fn scan_text(text: &str) -> Scan<'_> {
+    let mut messages: Vec<ScannedMessage> = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if let Some(rest) = keyword(line, "BO_") {
+            let mut it = rest.split_whitespace();
+            let (Some(id), Some(name)) = (it.next(), it.next()) else {
+                continue;
+            };
+            let Ok(id) = id.parse::<u64>() else {
+                continue;
+            };
+            let name = name.split(':').next().unwrap_or(name);
+            messages.push(ScannedMessage {
+                id,
+                name,
+                signals: Vec::new(),
+            });
+        } else if let Some(rest) = keyword(line, "SG_") {
+            let name = rest.split_whitespace().next().unwrap_or("");
+            if let Some(m) = messages.last_mut() {
+                m.signals.push((name, i + 1));
+            }
+        }
+    }
+    Scan { messages }
+}
+
+/// A string attribute value.
+fn attr_str(v: &can_dbc::AttributeValue) -> Option<&str> {
+    match v {
+        can_dbc::AttributeValue::String(s) if !s.is_empty() => Some(s),
+        _ => None,
+    }
+}
+
+/// Whether a message is CAN FD by its `VFrameFormat` attribute (an enumeration: the value is
+/// an index into the `BA_DEF_` list, the `BA_DEF_DEF_` default a name).
+fn frame_formats(dbc: &can_dbc::Dbc) -> impl Fn(MessageId) -> bool + '_ {
+    let names: &[String] = dbc
+        .attribute_definitions
+        .iter()
+        .find_map(|d| match d {
+            can_dbc::AttributeDefinition::Message(n, can_dbc::AttributeValueType::Enum(v))
+                if n == "VFrameFormat" =>
+            {
+                Some(v.as_slice())
+            }
+            _ => None,
+        })
+        .unwrap_or(&[]);
+    let name_of = move |v: &can_dbc::AttributeValue| -> Option<String> {
+        match v {
+            can_dbc::AttributeValue::String(s) => Some(s.clone()),
+            can_dbc::AttributeValue::Uint(i) => names.get(*i as usize).cloned(),
+            can_dbc::AttributeValue::Int(i) => names.get(usize::try_from(*i).ok()?).cloned(),
+            can_dbc::AttributeValue::Double(d) => names.get(*d as usize).cloned(),
+        }
+    };
+    move |id| {
+        dbc.resolved_message_attribute(id, "VFrameFormat")
+            .and_then(name_of)
+            .is_some_and(|n| n.ends_with("CAN_FD"))
+    }
 }
 
 /// (id, extended) of a DBC message ID, or `None` (with a warning) when it is no CAN ID.
@@ -837,19 +983,42 @@ fn numeric(v: &can_dbc::NumericValue) -> f64 {
     }
 }
 
+/// Where a definition is, for warnings: `file:line`.
+#[derive(Clone, Copy)]
+struct Where<'a> {
+    source: &'a str,
+    line: Option<usize>,
+}
+
+impl fmt::Display for Where<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(l) => write!(f, "{}:{l}", self.source),
+            None => f.write_str(self.source),
+        }
+    }
+}
+
 fn signal_def(
     m: &can_dbc::Message,
     s: &can_dbc::Signal,
     kind: ValueKind,
     size: usize,
+    at: Where,
     warnings: &mut Vec<String>,
 ) -> Option<SignalDef> {
     let mut drop = |why: String| {
-        warnings.push(format!("signal {}.{}: {why}, skipped", m.name, s.name));
+        warnings.push(format!(
+            "{at}: signal {}.{}: {why}, not decoded",
+            m.name, s.name
+        ));
         None
     };
     if s.size == 0 || s.size > 64 || s.start_bit > 64 * 8 {
-        return drop(format!("start bit {} size {}", s.start_bit, s.size));
+        return drop(format!(
+            "bits {}|{}: a signal has 1 to 64 bits and starts inside 64 bytes",
+            s.start_bit, s.size
+        ));
     }
     let need = match kind {
         ValueKind::F32 => Some(32),
@@ -871,12 +1040,13 @@ fn signal_def(
     };
     if !layout.fits(size) {
         return drop(format!(
-            "bits {}|{} lie beyond the {size}-byte payload",
+            "bits {}|{} do not fit in the {size}-byte message",
             s.start_bit, s.size
         ));
     }
     Some(SignalDef {
         name: s.name.as_str().into(),
+        short_name: None,
         layout,
         signed: s.value_type == can_dbc::ValueType::Signed,
         kind,

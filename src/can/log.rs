@@ -4,17 +4,18 @@
 //! a blank line and yields socketcan frame types, while the codecs want [`CanFrame`] values and
 //! users want `file:line` in messages. The grammar is the same (a test checks both parsers agree
 //! on a real log): 3 hex digits = standard ID, 8 = extended (never decided by the value), an
-//! 8-digit ID with `CAN_ERR_FLAG` (0x20000000) is an error frame, `##` a CAN FD frame, `#R` a
-//! remote frame, an optional `_<dlc>` suffix and an optional direction field (`candump -x`).
+//! 8-digit ID with `CAN_ERR_FLAG` (0x20000000) is an error frame, `#R` a remote frame, an
+//! optional `_<dlc>` suffix and an optional direction field (`candump -x`). A CAN FD frame is
+//! `<ID>##<flags><DATA>`: one hex digit of flags (BRS = 1, ESI = 2), then 0–64 bytes whose count
+//! is a CAN FD length (0–8, 12, 16, 20, 24, 32, 48, 64).
 //!
 //! Policy for bad lines ([`Policy`]): a malformed line is an error naming `file:line` under
 //! [`Policy::Strict`]; under [`Policy::Skip`] it is counted, the first one is kept for the
 //! report, and reading goes on (a truncated last line of a live capture should not stop the
-//! replay of the hours before it). Lines that are well formed but carry no classical data frame
-//! (CAN FD, remote and error frames) are counted and skipped under both policies; blank lines
-//! are ignored.
+//! replay of the hours before it). Lines that are well formed but carry no data frame (remote
+//! and error frames) are counted and skipped under both policies; blank lines are ignored.
 
-use super::{CanFrame, EXTENDED_ID_MASK, STANDARD_ID_MAX};
+use super::{CanFrame, FdFlags, EXTENDED_ID_MASK, MAX_PAYLOAD, STANDARD_ID_MAX};
 use serde::Serialize;
 use std::fmt;
 use std::io::{self, BufRead, Write};
@@ -69,7 +70,7 @@ pub enum Pace {
     Fast,
 }
 
-/// One logged classical data frame.
+/// One logged data frame (classical or CAN FD).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct LogRecord {
     /// Time stamp in microseconds, exactly as written.
@@ -100,6 +101,9 @@ impl fmt::Display for LogRecord {
         } else {
             write!(f, "{:03X}#", self.frame.id)?;
         }
+        if let Some(flags) = self.frame.fd {
+            write!(f, "#{:X}", flags.nibble())?;
+        }
         for b in self.frame.payload() {
             write!(f, "{b:02X}")?;
         }
@@ -111,8 +115,6 @@ impl fmt::Display for LogRecord {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Line {
     Frame(LogRecord),
-    /// A CAN FD frame (`##`): not a classical frame, skipped.
-    Fd,
     /// A remote frame (`#R`): no data, skipped.
     Remote,
     /// An error frame (`CAN_ERR_FLAG` in the ID): bus state, not data, skipped.
@@ -133,6 +135,8 @@ pub enum LineError {
     Id,
     #[error("bad data, expected 0 to 8 bytes as hex pairs")]
     Data,
+    #[error("bad CAN FD data, expected a flags digit then 0-8, 12, 16, 20, 24, 32, 48 or 64 bytes as hex pairs")]
+    FdData,
     #[error("unexpected text after the frame (only a direction R or T may follow)")]
     Trailing,
     #[error("missing fields, expected (<seconds>) <iface> <ID>#<DATA>")]
@@ -169,14 +173,13 @@ pub fn parse_line(line: &str) -> Result<Line, LineError> {
         _ => return Err(LineError::Id),
     };
     if let Some(fd) = data.strip_prefix('#') {
-        // Flags nibble, then hex pairs: well formed FD is skipped, garbage is malformed.
-        let ok =
-            fd.len() % 2 == 1 && fd.len() <= 1 + 128 && fd.bytes().all(|c| c.is_ascii_hexdigit());
-        return if ok {
-            Ok(Line::Fd)
-        } else {
-            Err(LineError::Data)
-        };
+        let flags = fd.bytes().next().and_then(hex).ok_or(LineError::FdData)?;
+        let hexdata = &fd[1..];
+        let mut bytes = [0u8; MAX_PAYLOAD];
+        let n = hex_pairs(hexdata, &mut bytes).ok_or(LineError::FdData)?;
+        let frame = CanFrame::new_fd(id, extended, &bytes[..n], FdFlags::from_nibble(flags))
+            .ok_or(LineError::FdData)?;
+        return Ok(Line::Frame(LogRecord { t_us, iface, frame }));
     }
     if let Some(r) = data.strip_prefix('R') {
         let ok = r.is_empty() || (r.len() == 1 && r.bytes().all(|c| c.is_ascii_digit()));
@@ -196,25 +199,23 @@ pub fn parse_line(line: &str) -> Result<Line, LineError> {
         Some(_) => return Err(LineError::Data),
         None => data,
     };
-    if data.len() % 2 != 0 || data.len() > 16 {
-        return Err(LineError::Data);
-    }
     let mut bytes = [0u8; 8];
-    for (i, pair) in data.as_bytes().chunks(2).enumerate() {
-        let hi = hex(pair[0]).ok_or(LineError::Data)?;
-        let lo = hex(pair[1]).ok_or(LineError::Data)?;
-        bytes[i] = hi << 4 | lo;
+    let n = hex_pairs(data, &mut bytes).ok_or(LineError::Data)?;
+    let frame = CanFrame::new(id, extended, &bytes[..n]).ok_or(LineError::Data)?;
+    Ok(Line::Frame(LogRecord { t_us, iface, frame }))
+}
+
+/// Hex pairs into `out`; the number of bytes, `None` for an odd count, a non-hex digit or more
+/// bytes than `out` holds.
+fn hex_pairs(text: &str, out: &mut [u8]) -> Option<usize> {
+    let t = text.as_bytes();
+    if !t.len().is_multiple_of(2) || t.len() / 2 > out.len() {
+        return None;
     }
-    Ok(Line::Frame(LogRecord {
-        t_us,
-        iface,
-        frame: CanFrame {
-            id,
-            extended,
-            data: bytes,
-            len: (data.len() / 2) as u8,
-        },
-    }))
+    for (o, pair) in out.iter_mut().zip(t.chunks_exact(2)) {
+        *o = hex(pair[0])? << 4 | hex(pair[1])?;
+    }
+    Some(t.len() / 2)
 }
 
 fn hex(c: u8) -> Option<u8> {
@@ -260,14 +261,13 @@ pub enum Policy {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct SkipCounts {
     pub malformed: u64,
-    pub fd: u64,
     pub remote: u64,
     pub error_frames: u64,
 }
 
 impl SkipCounts {
     pub fn total(&self) -> u64 {
-        self.malformed + self.fd + self.remote + self.error_frames
+        self.malformed + self.remote + self.error_frames
     }
 }
 
@@ -344,7 +344,6 @@ impl<R: BufRead> LogReader<R> {
             match parse_line(&self.buf) {
                 Ok(Line::Frame(r)) => return Ok(Some(r)),
                 Ok(Line::Blank) => {}
-                Ok(Line::Fd) => self.skipped.fd += 1,
                 Ok(Line::Remote) => self.skipped.remote += 1,
                 Ok(Line::ErrorFrame) => self.skipped.error_frames += 1,
                 Err(reason) => {
@@ -484,8 +483,53 @@ mod tests {
     }
 
     #[test]
+    fn can_fd_lines_read_and_write_back() {
+        let mut long = String::from("(2.000000) can1 18FEF100##1");
+        for i in 0..64 {
+            long.push_str(&format!("{i:02X}"));
+        }
+        for line in [
+            "(1.000000) can0 123##0",
+            "(1.000000) can0 123##100112233445566778899AABB",
+            "(1.000000) can0 7FF##3DEAD",
+            long.as_str(),
+        ] {
+            assert_eq!(frame(line).to_string(), line);
+        }
+        let r = frame("(1.000000) can0 123##100112233445566778899AABB");
+        assert_eq!((r.frame.len, r.frame.extended), (12, false));
+        assert_eq!(
+            r.frame.fd,
+            Some(FdFlags {
+                brs: true,
+                esi: false
+            })
+        );
+        assert_eq!(r.frame.payload()[11], 0xBB);
+        let r = frame(&long);
+        assert_eq!(
+            (r.frame.len, r.frame.id, r.frame.extended),
+            (64, 0x18FE_F100, true)
+        );
+        // Lower-case hex and the kernel's FDF bit (4) in the flags nibble, as newer candumps write.
+        let r = frame("(1.0) can0 123##5aabb");
+        assert_eq!(
+            r.frame.fd,
+            Some(FdFlags {
+                brs: true,
+                esi: false
+            })
+        );
+        assert_eq!(r.frame.payload(), &[0xAA, 0xBB]);
+        // A classical frame of 8 bytes and a CAN FD frame of 8 bytes are different frames.
+        assert_ne!(
+            frame("(1.0) can0 123#0011223344556677").frame,
+            frame("(1.0) can0 123##00011223344556677").frame
+        );
+    }
+
+    #[test]
     fn non_classical_frames_are_recognised_not_errors() {
-        assert_eq!(parse_line("(1.000000) can0 123##500112233"), Ok(Line::Fd));
         assert_eq!(parse_line("(1.000000) can0 104#R"), Ok(Line::Remote));
         assert_eq!(parse_line("(1.000000) can0 110#R4"), Ok(Line::Remote));
         assert_eq!(
@@ -512,6 +556,11 @@ mod tests {
             ("(1.0) can0 123#0", Data),
             ("(1.0) can0 123#0G", Data),
             ("(1.0) can0 123#001122334455667788", Data),
+            ("(1.0) can0 123##", FdData),
+            ("(1.0) can0 123##G00", FdData),
+            ("(1.0) can0 123##1001", FdData),
+            ("(1.0) can0 123##1001122334455667788AA", FdData),
+            ("(1.0) can0 123##10011223344556677889", FdData),
             ("(1.0) can0 123#00 X", Trailing),
             ("(1.0) waytoolonginterface 123#00", Iface),
         ] {

@@ -9,10 +9,18 @@
 //!
 //! The daemon's async reader and writer (`daemon::run`) use the conversions, filters and drop
 //! counter from here.
+//!
+//! Every socket is a CAN FD socket (`CanFdSocket`, `CAN_RAW_FD_FRAMES` on), as candump opens
+//! them: it receives classical and FD frames alike and sends each as what it is. FD frames need
+//! an interface that carries them (vcan does by default; a real controller needs
+//! `ip link set can0 type can ... fd on`); classical traffic is unchanged.
 
 use super::log::{LogRecord, Pace};
-use super::CanFrame;
-use socketcan::{CanFilter, EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions, StandardId};
+use super::{CanFrame, FdFlags};
+use socketcan::{
+    CanAnyFrame, CanFdFrame, CanFilter, EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions,
+    StandardId,
+};
 use std::io;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -22,26 +30,46 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 /// reports through `SO_RXQ_OVFL`.
 const SO_MEMINFO: libc::c_int = 55;
 
-/// Our frame as a socketcan frame; `None` for an identifier that does not fit its format.
-pub fn to_socket_frame(f: &CanFrame) -> Option<socketcan::CanFrame> {
+/// Our frame as a socketcan frame (classical or FD); `None` for an identifier that does not fit
+/// its format.
+pub fn to_socket_frame(f: &CanFrame) -> Option<CanAnyFrame> {
     let id: Id = if f.extended {
         ExtendedId::new(f.id)?.into()
     } else {
         StandardId::new(u16::try_from(f.id).ok()?)?.into()
     };
-    socketcan::CanFrame::new(id, f.payload())
+    match f.fd {
+        None => socketcan::CanFrame::new(id, f.payload()).map(CanAnyFrame::from),
+        Some(fl) => {
+            let mut flags = socketcan::id::FdFlags::empty();
+            flags.set(socketcan::id::FdFlags::BRS, fl.brs);
+            flags.set(socketcan::id::FdFlags::ESI, fl.esi);
+            CanFdFrame::with_flags(id, f.payload(), flags).map(CanAnyFrame::Fd)
+        }
+    }
 }
 
-/// A received data frame as ours; `None` for remote and error frames.
-pub fn from_socket_frame(f: &socketcan::CanFrame) -> Option<CanFrame> {
-    if !matches!(f, socketcan::CanFrame::Data(_)) {
-        return None;
-    }
-    let (id, ext) = match f.id() {
+/// A received data frame (classical or FD) as ours; `None` for remote and error frames.
+pub fn from_socket_frame(f: &CanAnyFrame) -> Option<CanFrame> {
+    let id_of = |id: Id| match id {
         Id::Standard(s) => (u32::from(s.as_raw()), false),
         Id::Extended(e) => (e.as_raw(), true),
     };
-    CanFrame::new(id, ext, f.data())
+    match f {
+        CanAnyFrame::Normal(d) => {
+            let (id, ext) = id_of(d.id());
+            CanFrame::new(id, ext, d.data())
+        }
+        CanAnyFrame::Fd(d) => {
+            let (id, ext) = id_of(d.id());
+            let flags = FdFlags {
+                brs: d.is_brs(),
+                esi: d.is_esi(),
+            };
+            CanFrame::new_fd(id, ext, d.data(), flags)
+        }
+        CanAnyFrame::Remote(_) | CanAnyFrame::Error(_) => None,
+    }
 }
 
 /// Kernel filters that pass exactly these identifiers (standard and extended kept apart).
@@ -123,7 +151,7 @@ pub struct PlayError {
 /// record) or back to back (`Fast`), until done or `stop` is set. A full transmit queue is waited
 /// out (real CAN controllers return ENOBUFS when the bus is saturated); any other error stops.
 pub fn play(
-    sock: &socketcan::CanSocket,
+    sock: &socketcan::CanFdSocket,
     records: &[LogRecord],
     pace: Pace,
     stop: &AtomicBool,
@@ -183,7 +211,7 @@ const CAPTURE_RCVBUF: usize = 4 << 20;
 pub fn capture(ifname: &str, ids: &[(u32, bool)], stop: &AtomicBool, seen: &AtomicU64) -> Capture {
     let mut cap = Capture::default();
     while !stop.load(Ordering::Relaxed) {
-        let Ok(sock) = socketcan::CanSocket::open(ifname) else {
+        let Ok(sock) = socketcan::CanFdSocket::open(ifname) else {
             std::thread::sleep(Duration::from_millis(20));
             continue;
         };
@@ -218,10 +246,7 @@ pub fn capture(ifname: &str, ids: &[(u32, bool)], stop: &AtomicBool, seen: &Atom
     cap
 }
 
-fn read_stamped(
-    sock: &socketcan::CanSocket,
-    stamped: bool,
-) -> io::Result<(socketcan::CanFrame, f64)> {
+fn read_stamped(sock: &socketcan::CanFdSocket, stamped: bool) -> io::Result<(CanAnyFrame, f64)> {
     if stamped {
         let (f, t) = sock.read_frame_with_timestamp()?;
         Ok((f, unix_seconds(t)))
@@ -231,7 +256,7 @@ fn read_stamped(
     }
 }
 
-fn push(cap: &mut Capture, f: socketcan::CanFrame, t: f64, seen: &AtomicU64) {
+fn push(cap: &mut Capture, f: CanAnyFrame, t: f64, seen: &AtomicU64) {
     if let Some(frame) = from_socket_frame(&f) {
         cap.frames.push((t, frame));
         seen.fetch_add(1, Ordering::Relaxed);
@@ -248,6 +273,28 @@ mod tests {
             CanFrame::new(0x032, false, &[1, 2, 3, 4, 5, 6, 7, 8]).expect("frame"),
             CanFrame::new(0x7FF, false, &[]).expect("frame"),
             CanFrame::new(0x18FE_F100, true, &[9, 9, 9]).expect("frame"),
+            CanFrame::new(0x18FE_F100, true, &[9; 8]).expect("frame"),
+            CanFrame::new_fd(0x123, false, &[5; 8], FdFlags::default()).expect("frame"),
+            CanFrame::new_fd(
+                0x7FF,
+                false,
+                &[1; 12],
+                FdFlags {
+                    brs: true,
+                    esi: false,
+                },
+            )
+            .expect("frame"),
+            CanFrame::new_fd(
+                0x1FFF_FFFF,
+                true,
+                &[2; 64],
+                FdFlags {
+                    brs: true,
+                    esi: true,
+                },
+            )
+            .expect("frame"),
         ] {
             let s = to_socket_frame(&f).expect("sendable");
             assert_eq!(from_socket_frame(&s), Some(f));

@@ -53,12 +53,7 @@ impl Gateway {
         encoder: NavEncoder,
         every_n: u64,
     ) -> Self {
-        let blank = CanFrame {
-            id: 0,
-            extended: false,
-            data: [0; 8],
-            len: 0,
-        };
+        let blank = CanFrame::blank();
         Self {
             assembler,
             pipeline,

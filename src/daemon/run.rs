@@ -122,10 +122,14 @@ pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
 }
 
 fn load_dbc(path: Option<&Path>) -> Result<Database> {
-    Ok(match path {
+    let db = match path {
         Some(p) => Database::load(p)?,
         None => Database::parse(RINSW_DBC, "dbc/rinsw.dbc (built in)")?,
-    })
+    };
+    for w in &db.warnings {
+        tracing::warn!(dbc = %db.source, "{w}");
+    }
+    Ok(db)
 }
 
 /// Run until the input ends (logs) or a signal arrives (sockets).
@@ -413,7 +417,7 @@ fn read_socket(
     let mut counters = InputCounters::default();
     rt.block_on(async {
         while !stop.load(Ordering::Relaxed) {
-            let sock = match socketcan::tokio::CanSocket::open(ifname) {
+            let sock = match socketcan::tokio::CanFdSocket::open(ifname) {
                 Ok(s) => s,
                 Err(e) => {
                     let wait = backoff.next();
@@ -450,7 +454,7 @@ enum ReadEnd {
 
 /// Forward frames with their kernel receive time until a stop or a socket error.
 async fn read_frames(
-    sock: &socketcan::tokio::CanSocket,
+    sock: &socketcan::tokio::CanFdSocket,
     stamped: bool,
     tx: &SyncSender<In>,
     stop: &AtomicBool,
@@ -489,7 +493,7 @@ async fn read_frames(
 }
 
 /// The error the kernel left on the socket (SO_ERROR), taking it.
-fn pending_error(sock: &socketcan::tokio::CanSocket) -> Option<std::io::Error> {
+fn pending_error(sock: &socketcan::tokio::CanFdSocket) -> Option<std::io::Error> {
     use socketcan::SocketOptions;
     match sock.get_socket_option_int(libc::SOL_SOCKET, libc::SO_ERROR) {
         Ok(0) => None,
@@ -507,7 +511,7 @@ fn write_socket(
     // A plain blocking socket: this thread only writes, one cycle at a time.
     use socketcan::Socket;
     let mut backoff = Backoff::new(retry);
-    let mut sock: Option<socketcan::CanSocket> = None;
+    let mut sock: Option<socketcan::CanFdSocket> = None;
     let mut counters = OutputCounters::default();
     for (_, frames) in rx {
         // A write that fails (the interface was deleted or went down) is retried once on a
@@ -515,7 +519,7 @@ fn write_socket(
         let mut sent = false;
         for _attempt in 0..2 {
             if sock.is_none() {
-                match socketcan::CanSocket::open(ifname) {
+                match socketcan::CanFdSocket::open(ifname) {
                     Ok(s) => {
                         tracing::info!(interface = ifname, "output interface open");
                         counters.opens += 1;
@@ -553,7 +557,7 @@ fn write_socket(
     Ok(counters)
 }
 
-fn write_cycle(sock: &socketcan::CanSocket, frames: &[CanFrame; 10]) -> std::io::Result<()> {
+fn write_cycle(sock: &socketcan::CanFdSocket, frames: &[CanFrame; 10]) -> std::io::Result<()> {
     use socketcan::Socket;
     for f in frames {
         if let Some(sf) = socket::to_socket_frame(f) {

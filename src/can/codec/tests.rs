@@ -285,6 +285,15 @@ SIG_VALTYPE_ 257 Z : 1;
 SIG_VALTYPE_ 257 Time : 1;
 "#;
 
+/// A sample the float IMU carries exactly in its gyro signals.
+fn float_sample() -> ImuSample {
+    ImuSample::new(
+        1.5,
+        Vector3::new(0.25, -0.5, 0.125),
+        Vector3::new(1.0, 2.0, 9.0),
+    )
+}
+
 fn float_cfg() -> CodecConfig {
     let ax = |m: &str, s: &str| AxisMap {
         message: m.into(),
@@ -322,11 +331,7 @@ fn another_imus_dbc_plugs_in_through_the_config_and_nan_is_never_emitted() {
     let cfg = float_cfg();
     let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
     let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
-    let s = ImuSample::new(
-        1.5,
-        Vector3::new(0.25, -0.5, 0.125),
-        Vector3::new(1.0, 2.0, 9.0),
-    );
+    let s = float_sample();
     let out = samples_of(&mut asm, &frames_of(&mut enc, &s));
     assert_eq!(out.len(), 1);
     assert_eq!(
@@ -353,6 +358,89 @@ fn another_imus_dbc_plugs_in_through_the_config_and_nan_is_never_emitted() {
     seq.extend_from_slice(&f[1..]);
     assert_eq!(samples_of(&mut asm, &seq).len(), 1);
     assert_eq!(asm.counters().incomplete_dropped, 1);
+}
+
+/// The float IMU with its gyro message grown to 10 bytes: a CAN FD message (12-byte frames).
+fn fd_imu() -> String {
+    FLOAT_IMU.replace(
+        "BO_ 256 Gyro: 8 IMU",
+        "BO_ 256 Gyro: 10 IMU\n SG_ Spare : 64|16@1+ (1,0) [0|0] \"\" IMU",
+    )
+}
+
+#[test]
+fn can_fd_input_messages_encode_and_assemble() {
+    let db = Database::parse(&fd_imu(), "fd_imu.dbc").expect("parses");
+    assert!(db.warnings.is_empty(), "{:?}", db.warnings);
+    let cfg = float_cfg();
+    let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
+    let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
+    let s = float_sample();
+    let frames = frames_of(&mut enc, &s);
+    let gyro = frames.iter().find(|f| f.id == 256).expect("gyro frame");
+    assert_eq!(
+        (gyro.len, gyro.fd.is_some()),
+        (12, true),
+        "10 bytes in a 12-byte FD frame"
+    );
+    assert!(frames
+        .iter()
+        .filter(|f| f.id != 256)
+        .all(|f| f.fd.is_none() && f.len == 8));
+    let out = samples_of(&mut asm, &frames);
+    assert_eq!(out.len(), 1);
+    assert_eq!(out[0].gyro, s.gyro);
+    // The gyro message as a classical 8-byte frame is the wrong length: rejected, explained.
+    let short = CanFrame::new(256, false, &gyro.payload()[..8]).expect("frame");
+    match asm.push(&short, 0.0) {
+        Outcome::Rejected(r) => {
+            let why = asm.explain(&r);
+            assert!(why.contains("dlc 8, expected 12"), "{why}");
+        }
+        o => panic!("{o:?}"),
+    }
+}
+
+/// The float IMU with names longer than 32 characters, as Vector tools write them: the `BO_`
+/// and `SG_` names cut, the full ones in `System*LongSymbol` attributes.
+fn long_named_imu() -> String {
+    let mut t = FLOAT_IMU.replace(
+        "BO_ 256 Gyro:",
+        "BO_ 256 GyroscopeMeasurementsOfTheInertia:",
+    );
+    t.push_str(concat!(
+        "BA_DEF_ BO_ \"SystemMessageLongSymbol\" STRING ;\n",
+        "BA_DEF_ SG_ \"SystemSignalLongSymbol\" STRING ;\n",
+        "BA_DEF_DEF_ \"SystemMessageLongSymbol\" \"\";\n",
+        "BA_DEF_DEF_ \"SystemSignalLongSymbol\" \"\";\n",
+        "BA_ \"SystemMessageLongSymbol\" BO_ 256 \"GyroscopeMeasurementsOfTheInertialUnit\";\n",
+        "BA_ \"SystemSignalLongSymbol\" SG_ 256 X \"AngularRateAroundTheForwardAxis\";\n",
+    ));
+    t
+}
+
+#[test]
+fn a_config_may_name_signals_by_their_long_or_short_names() {
+    let db = Database::parse(&long_named_imu(), "long_imu.dbc").expect("parses");
+    assert!(db.warnings.is_empty(), "{:?}", db.warnings);
+    let s = float_sample();
+    for (message, signal) in [
+        (
+            "GyroscopeMeasurementsOfTheInertialUnit",
+            "AngularRateAroundTheForwardAxis",
+        ),
+        ("GyroscopeMeasurementsOfTheInertia", "X"),
+    ] {
+        let mut cfg = float_cfg();
+        cfg.gyro.x.message = message.into();
+        cfg.gyro.x.signal = signal.into();
+        cfg.gyro.y.message = message.into();
+        let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
+        let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
+        let out = samples_of(&mut asm, &frames_of(&mut enc, &s));
+        assert_eq!(out.len(), 1, "{message}.{signal}");
+        assert_eq!(out[0].gyro, s.gyro);
+    }
 }
 
 #[test]
@@ -651,7 +739,7 @@ proptest! {
         for (i, (id, data, len)) in raw.iter().enumerate() {
             // Mostly input IDs, so groups do complete.
             let id = if i % 4 == 0 { *id } else { ids[(*id as usize) % 3] };
-            let f = CanFrame { id, extended: false, data: *data, len: *len };
+            let f = CanFrame::new(id, false, &data[..*len as usize]).expect("frame");
             if let Outcome::Sample(s) = asm.push(&f, i as f64 * 1e-3) {
                 prop_assert!(s.is_finite());
                 prop_assert!(s.gyro.amax() <= 35.0 && s.acc.amax() <= 160.0);

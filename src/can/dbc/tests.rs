@@ -410,3 +410,194 @@ proptest! {
         let _ = Database::parse(&text, "fuzz.dbc");
     }
 }
+
+/// Every combination of factor sign, offset, signedness and byte order decodes to
+/// `raw * factor + offset`, with raw values worked out by hand.
+#[test]
+fn negative_factors_and_offsets_in_every_combination() {
+    const TEXT: &str = r#"VERSION ""
+BU_: ECU
+BO_ 291 Mix: 8 ECU
+ SG_ Temperature : 3|12@0+ (-0.01,4100) [4070|4100] "degK" ECU
+ SG_ IntelNegSigned : 16|8@1- (-2,0) [0|0] "" ECU
+ SG_ IntelNegOffset : 24|8@1+ (-0.5,-10) [0|0] "" ECU
+ SG_ MotoNegSigned : 39|8@0- (-0.25,3) [0|0] "" ECU
+ SG_ MotoPosNegOffset : 47|8@0+ (0.5,-100) [0|0] "" ECU
+ SG_ IntelPos : 48|16@1- (0.1,5) [0|0] "" ECU
+VAL_ 291 IntelNegOffset 0 "Zero" 1 "One" ;
+"#;
+    let db = Database::parse(TEXT, "mix.dbc").expect("parses");
+    assert!(db.warnings.is_empty(), "{:?}", db.warnings);
+    let m = db.message(0x123, false).expect("message");
+    // Temperature: byte 0 low nibble 0x9, byte 1 0x31 → raw 0x931 = 2353.
+    // IntelNegSigned: 0xFE = -2. IntelNegOffset: 0x04 = 4 (it has a VAL_ table).
+    // MotoNegSigned: 0x80 = -128. MotoPosNegOffset: 0x0A = 10. IntelPos: 0x8000 = -32768.
+    let data = [0x09, 0x31, 0xFE, 0x04, 0x80, 0x0A, 0x00, 0x80];
+    let mut out = Vec::new();
+    m.decode_into(&data, &mut out);
+    let v = |name: &str| {
+        let i = m.signal_index(name).expect("signal");
+        out.iter().find(|d| d.signal == i).expect("decoded").value
+    };
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+    assert!(
+        close(v("Temperature"), 4100.0 - 0.01 * 2353.0),
+        "{}",
+        v("Temperature")
+    );
+    assert!(close(v("IntelNegSigned"), 4.0));
+    assert!(
+        close(v("IntelNegOffset"), -12.0),
+        "an enumerated signal is scaled too"
+    );
+    assert!(close(v("MotoNegSigned"), 35.0));
+    assert!(close(v("MotoPosNegOffset"), -95.0));
+    assert!(close(v("IntelPos"), -3276.8 + 5.0));
+    // Encoding inverts it, negative factor included.
+    let t = m.signal("Temperature").expect("signal");
+    let mut d = [0u8; 8];
+    t.encode(&mut d, 4076.47, Saturation::Range).expect("fits");
+    assert_eq!(t.raw(&d), Some(Raw::Unsigned(2353)));
+}
+
+const FD_TEXT: &str = r#"VERSION ""
+BU_: ECU
+BO_ 1552 FdFlagged: 8 ECU
+ SG_ A : 0|8@1+ (1,0) [0|0] "" ECU
+BO_ 2147484177 FdLongExt: 10 ECU
+ SG_ B : 60|16@1+ (1,0) [0|0] "" ECU
+BO_ 1553 FdSixtyFour: 64 ECU
+ SG_ Last : 504|8@1+ (1,0) [0|0] "" ECU
+ SG_ Moto : 63|16@0- (1,0) [0|0] "" ECU
+BO_ 1554 Classic: 8 ECU
+ SG_ C : 0|8@1+ (1,0) [0|0] "" ECU
+BA_DEF_ BO_ "VFrameFormat" ENUM "StandardCAN","ExtendedCAN","reserved","J1939PG","reserved","reserved","reserved","reserved","reserved","reserved","reserved","reserved","reserved","reserved","StandardCAN_FD","ExtendedCAN_FD";
+BA_DEF_DEF_ "VFrameFormat" "StandardCAN";
+BA_ "VFrameFormat" BO_ 1552 14;
+BA_ "VFrameFormat" BO_ 2147484177 15;
+"#;
+
+#[test]
+fn can_fd_messages_by_frame_format_or_size() {
+    let db = Database::parse(FD_TEXT, "fd.dbc").expect("parses");
+    assert!(db.warnings.is_empty(), "{:?}", db.warnings);
+    let fd = |name: &str| {
+        let m = db.message_by_name(name).expect("message");
+        (m.fd, m.size, m.frame_len())
+    };
+    assert_eq!(fd("FdFlagged"), (true, 8, 8), "VFrameFormat StandardCAN_FD");
+    assert_eq!(
+        fd("FdLongExt"),
+        (true, 10, 12),
+        "10 bytes travel in a 12-byte FD frame"
+    );
+    assert_eq!(fd("FdSixtyFour"), (true, 64, 64));
+    assert_eq!(
+        fd("Classic"),
+        (false, 8, 8),
+        "the default format is classical"
+    );
+    // A 64-byte frame decodes its last byte and a big-endian signal across bytes 7 and 8.
+    let mut payload = [0u8; 64];
+    payload[63] = 0xAB;
+    payload[7] = 0xFF;
+    payload[8] = 0xFE;
+    let frame =
+        CanFrame::new_fd(1553, false, &payload, crate::can::FdFlags::default()).expect("frame");
+    let mut out = Vec::new();
+    let m = db.decode(&frame, &mut out).expect("decodes");
+    let v: Vec<f64> = out.iter().map(|d| d.value).collect();
+    assert_eq!(
+        (&*m.name, v.as_slice()),
+        ("FdSixtyFour", &[171.0, -2.0][..])
+    );
+    // The 10-byte message: a 12-byte frame is right, a 10-byte one cannot be sent on FD.
+    let ext = db.message_by_name("FdLongExt").expect("message");
+    let f12 = CanFrame::new_fd(ext.id, true, &[0x11; 12], Default::default()).expect("frame");
+    assert!(db.check_dlc(ext, &f12).is_ok());
+    let f8 = CanFrame::new_fd(ext.id, true, &[0x11; 8], Default::default()).expect("frame");
+    assert!(matches!(
+        db.check_dlc(ext, &f8),
+        Err(FrameError::Dlc { expected: 12, .. })
+    ));
+    assert!(
+        db.decode(&f8, &mut out).is_err(),
+        "shorter than the message"
+    );
+}
+
+#[test]
+fn long_names_replace_the_truncated_ones_and_both_are_found() {
+    const TEXT: &str = r#"VERSION ""
+BU_: EngineControlModuleWithAVeryLo
+BO_ 100 VehicleDynamicsMessageWithAVery: 8 EngineControlModuleWithAVeryLo
+ SG_ LongitudinalAccelerationOfTheVe : 0|16@1- (0.01,0) [0|0] "m/s^2" Vector__XXX
+ SG_ Short : 16|8@1+ (1,0) [0|0] "" Vector__XXX
+BA_DEF_ BO_ "SystemMessageLongSymbol" STRING ;
+BA_DEF_ SG_ "SystemSignalLongSymbol" STRING ;
+BA_DEF_ BU_ "SystemNodeLongSymbol" STRING ;
+BA_DEF_DEF_ "SystemMessageLongSymbol" "";
+BA_DEF_DEF_ "SystemSignalLongSymbol" "";
+BA_DEF_DEF_ "SystemNodeLongSymbol" "";
+BA_ "SystemNodeLongSymbol" BU_ EngineControlModuleWithAVeryLo "EngineControlModuleWithAVeryLongName";
+BA_ "SystemMessageLongSymbol" BO_ 100 "VehicleDynamicsMessageWithAVeryLongName";
+BA_ "SystemSignalLongSymbol" SG_ 100 LongitudinalAccelerationOfTheVe "LongitudinalAccelerationOfTheVehicle";
+"#;
+    let db = Database::parse(TEXT, "long.dbc").expect("parses");
+    assert!(db.warnings.is_empty(), "{:?}", db.warnings);
+    let m = db.message(100, false).expect("message");
+    assert_eq!(&*m.name, "VehicleDynamicsMessageWithAVeryLongName");
+    assert_eq!(
+        m.short_name.as_deref(),
+        Some("VehicleDynamicsMessageWithAVery")
+    );
+    assert_eq!(
+        m.transmitter.as_deref(),
+        Some("EngineControlModuleWithAVeryLongName")
+    );
+    let s = &m.signals[0];
+    assert_eq!(&*s.name, "LongitudinalAccelerationOfTheVehicle");
+    assert_eq!(
+        s.short_name.as_deref(),
+        Some("LongitudinalAccelerationOfTheVe")
+    );
+    assert_eq!(
+        (&*m.signals[1].name, m.signals[1].short_name.is_none()),
+        ("Short", true)
+    );
+    // Either name finds the message and the signal (a config may use either).
+    for name in [
+        "VehicleDynamicsMessageWithAVeryLongName",
+        "VehicleDynamicsMessageWithAVery",
+    ] {
+        let found = db.message_by_name(name).expect("by name");
+        assert_eq!(
+            found.signal_index("LongitudinalAccelerationOfTheVe"),
+            Some(0)
+        );
+        assert_eq!(
+            found.signal_index("LongitudinalAccelerationOfTheVehicle"),
+            Some(0)
+        );
+    }
+}
+
+#[test]
+fn a_signal_that_cannot_fit_is_named_with_file_and_line_and_not_decoded() {
+    const TEXT: &str = "VERSION \"\"\nBU_: ECU\nBO_ 291 Msg: 8 ECU\n SG_ Ok : 0|8@1+ (1,0) [0|0] \"\" ECU\n SG_ Huge : 0|99@1+ (1,0) [0|0] \"\" ECU\n SG_ Beyond : 60|8@1+ (1,0) [0|0] \"\" ECU\n SG_ MotoBeyond : 59|8@0+ (1,0) [0|0] \"\" ECU\n";
+    let db = Database::parse(TEXT, "fit.dbc").expect("parses");
+    let m = db.message(0x123, false).expect("message");
+    let names: Vec<&str> = m.signals.iter().map(|s| &*s.name).collect();
+    assert_eq!(names, ["Ok"], "the signals that cannot fit are left out");
+    assert_eq!(db.warnings.len(), 3, "{:?}", db.warnings);
+    for (w, (line, sig)) in
+        db.warnings
+            .iter()
+            .zip([(5, "Msg.Huge"), (6, "Msg.Beyond"), (7, "Msg.MotoBeyond")])
+    {
+        assert!(
+            w.starts_with(&format!("fit.dbc:{line}: signal {sig}:")) && w.ends_with("not decoded"),
+            "{w}"
+        );
+    }
+}
