@@ -1,13 +1,14 @@
-//! Frame decoding: arbitrary frames into the IMU assembler, the DBC decoder and the
-//! navigation decoder. Every 12 input bytes are one frame: ID (2 bytes, the top bit picks
-//! mostly-input IDs so groups complete), flags, DLC, 8 data bytes. Nothing may panic, and
-//! whatever the assembler emits must be finite and within its limits.
+//! Frame decoding: arbitrary frames, classical and CAN FD, into the IMU assemblers (of the
+//! built-in DBC and of a CAN FD IMU's DBC), the DBC decoders and the navigation decoder. Each
+//! frame is a 4-byte header — ID (2 bytes, the top bit picks mostly-input IDs so groups
+//! complete), flags (bit 0 extended, bit 1 CAN FD), DLC — then its payload bytes. Nothing may
+//! panic, and whatever an assembler emits must be finite and within its limits.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use rinsw::can::codec::{CodecConfig, ImuAssembler, NavDecoder, Outcome};
+use rinsw::can::codec::{AxisMap, CodecConfig, ImuAssembler, NavDecoder, Outcome, TimeSource};
 use rinsw::can::dbc::Database;
-use rinsw::can::CanFrame;
+use rinsw::can::{CanFrame, FdFlags, FD_LENGTHS};
 use std::sync::OnceLock;
 
 fn db() -> &'static Database {
@@ -15,41 +16,94 @@ fn db() -> &'static Database {
     DB.get_or_init(|| Database::rinsw().expect("built-in DBC"))
 }
 
-fuzz_target!(|data: &[u8]| {
-    let db = db();
-    let cfg = CodecConfig::default();
-    let Ok(mut asm) = ImuAssembler::new(db, &cfg) else {
-        return;
+/// The CAN FD IMU of the integration tests: one 32-byte message.
+fn fd_db() -> &'static Database {
+    static DB: OnceLock<Database> = OnceLock::new();
+    DB.get_or_init(|| {
+        Database::parse(include_str!("../../tests/fd_imu/fd_imu.dbc"), "fd_imu.dbc")
+            .expect("FD IMU DBC")
+    })
+}
+
+fn fd_cfg() -> CodecConfig {
+    let ax = |s: &str| AxisMap {
+        message: "FdImu".into(),
+        signal: s.into(),
+        scale: 1.0,
+        sign: 1,
     };
-    let Ok(mut nav) = NavDecoder::new(db) else {
-        return;
+    let mut c = CodecConfig {
+        counter: "Counter".into(),
+        time: TimeSource::Signal {
+            message: "FdImu".into(),
+            signal: "Time".into(),
+            scale: 1.0,
+        },
+        ..CodecConfig::default()
     };
-    let mut out = Vec::new();
-    for (i, c) in data.chunks_exact(12).enumerate() {
-        let sel = u16::from_le_bytes([c[0], c[1]]);
-        let id = if sel & 0x8000 != 0 {
-            [0x005, 0x032, 0x034, 0x600, 0x604][(sel as usize & 0x7FFF) % 5]
-        } else {
-            (sel & 0x7FF) as u32
-        };
-        let extended = c[2] & 1 != 0;
-        let len = c[3] % 9;
-        let mut payload = [0u8; 8];
-        payload.copy_from_slice(&c[4..12]);
-        let f = CanFrame {
-            id,
-            extended,
-            data: payload,
-            len,
-        };
-        if let Outcome::Sample(s) = asm.push(&f, i as f64 * 1e-3) {
+    (c.gyro.x, c.gyro.y, c.gyro.z) = (ax("GyroX"), ax("GyroY"), ax("GyroZ"));
+    (c.acc.x, c.acc.y, c.acc.z) = (ax("AccX"), ax("AccY"), ax("AccZ"));
+    c
+}
+
+fn check(asm: &mut ImuAssembler, cfg: &CodecConfig, f: &CanFrame, t: f64) {
+    match asm.push(f, t) {
+        Outcome::Sample(s) => {
             assert!(s.is_finite(), "{s:?}");
             assert!(s.gyro.amax() <= cfg.max_gyro && s.acc.amax() <= cfg.max_acc);
         }
-        if let Outcome::Rejected(r) = asm.push(&f, i as f64 * 1e-3) {
+        Outcome::Rejected(r) => {
             let _ = asm.explain(&r);
         }
-        let _ = db.decode(&f, &mut out);
-        let _ = nav.push(&f);
+        _ => {}
+    }
+}
+
+fuzz_target!(|data: &[u8]| {
+    let (db, fd_db) = (db(), fd_db());
+    let (cfg, fd_cfg) = (CodecConfig::default(), fd_cfg());
+    let (Ok(mut asm), Ok(mut fd_asm), Ok(mut nav)) = (
+        ImuAssembler::new(db, &cfg),
+        ImuAssembler::new(fd_db, &fd_cfg),
+        NavDecoder::new(db),
+    ) else {
+        return;
+    };
+    let mut out = Vec::new();
+    let mut rest = data;
+    let mut i = 0;
+    while let [s0, s1, flags, dlc, tail @ ..] = rest {
+        let sel = u16::from_le_bytes([*s0, *s1]);
+        let id = if sel & 0x8000 != 0 {
+            [0x005, 0x032, 0x034, 0x600, 0x604, 0x610][(sel as usize & 0x7FFF) % 6]
+        } else {
+            (sel & 0x7FF) as u32
+        };
+        let extended = flags & 1 != 0;
+        let fd = flags & 2 != 0;
+        let len = if fd {
+            FD_LENGTHS[(*dlc % 16) as usize]
+        } else {
+            (*dlc % 9) as usize
+        };
+        let n = len.min(tail.len());
+        let (payload, next) = tail.split_at(n);
+        let mut bytes = [0u8; 64];
+        bytes[..n].copy_from_slice(payload);
+        let frame = if fd {
+            CanFrame::new_fd(id, extended, &bytes[..len], FdFlags::from_nibble(*flags >> 4))
+        } else {
+            CanFrame::new(id, extended, &bytes[..len])
+        };
+        if let Some(f) = frame {
+            let t = i as f64 * 1e-3;
+            check(&mut asm, &cfg, &f, t);
+            check(&mut fd_asm, &fd_cfg, &f, t);
+            let _ = db.decode(&f, &mut out);
+            let _ = fd_db.decode(&f, &mut out);
+            let _ = nav.push(&f);
+        }
+        rest = next;
+        i += 1;
     }
 });
