@@ -193,3 +193,30 @@ fn detector_section_builds_the_replay_spec() {
     let c = Config::from_toml_str("[detector]\nweights = \"bf16\"\n").expect("bf16");
     assert_eq!(c.detector.spec().weights, StreamWeights::Bf16);
 }
+
+/// Each example under `config/examples` loads, and its DBC and `[can]` mapping make an IMU
+/// assembler and encoder (run from the repository root, as its comments say).
+#[test]
+fn example_configs_load_and_map_their_imu() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = root.join("config/examples");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).expect("config/examples") {
+        let p = e.expect("entry").path();
+        if p.extension().is_none_or(|x| x != "toml") {
+            continue;
+        }
+        let c = Config::load_with_env(Some(&p), env(&[])).expect("example loads");
+        let dbc = c
+            .daemon
+            .input_dbc
+            .as_ref()
+            .expect("an example names its IMU's DBC");
+        let db = rinsw::can::dbc::Database::load(&root.join(dbc)).expect("its DBC loads");
+        assert!(db.warnings.is_empty(), "{}: {:?}", p.display(), db.warnings);
+        rinsw::can::codec::ImuAssembler::new(&db, &c.can).expect("the mapping fits the DBC");
+        rinsw::can::codec::ImuEncoder::new(&db, &c.can).expect("and encodes");
+        n += 1;
+    }
+    assert!(n >= 1, "no example in {}", dir.display());
+}

@@ -20,7 +20,7 @@ fn db() -> &'static Database {
 fn fd_db() -> &'static Database {
     static DB: OnceLock<Database> = OnceLock::new();
     DB.get_or_init(|| {
-        Database::parse(include_str!("../../tests/fd_imu/fd_imu.dbc"), "fd_imu.dbc")
+        Database::parse(include_str!("../../dbc/examples/fd_imu.dbc"), "fd_imu.dbc")
             .expect("FD IMU DBC")
     })
 }

@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
-/// `fd_imu.dbc`.
-pub const DBC: &str = include_str!("fd_imu.dbc");
+/// `dbc/examples/fd_imu.dbc`.
+pub const DBC: &str = include_str!("../../dbc/examples/fd_imu.dbc");
 
 /// The configuration that maps `fd_imu.dbc` (written at `dbc`) to the IMU axes.
 pub fn config(dbc: &Path) -> String {
