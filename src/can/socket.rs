@@ -183,12 +183,35 @@ pub fn play(
                     stats.retries += 1;
                     std::thread::sleep(Duration::from_micros(200));
                 }
-                Err(source) => return Err(PlayError { stats, source }),
+                Err(e) => {
+                    return Err(PlayError {
+                        stats,
+                        source: explain_write_error(e, &r.frame),
+                    })
+                }
             }
         }
         stats.sent += 1;
     }
     Ok(stats)
+}
+
+/// A write error with its likely cause: the kernel refuses an FD frame with EINVAL on an
+/// interface whose MTU is classical CAN's.
+pub fn explain_write_error(e: io::Error, frame: &CanFrame) -> io::Error {
+    if frame.fd.is_some() && e.raw_os_error() == Some(libc::EINVAL) {
+        io::Error::new(
+            e.kind(),
+            format!(
+                "{e}: a CAN FD frame ({} bytes, ID {}) and an interface that does not carry CAN FD \
+                 (vcan: `ip link set DEV mtu 72`; a controller: `ip link set DEV type can ... fd on`)",
+                frame.len,
+                frame.id_hex()
+            ),
+        )
+    } else {
+        e
+    }
 }
 
 /// What [`capture`] collected.
@@ -299,6 +322,20 @@ mod tests {
             let s = to_socket_frame(&f).expect("sendable");
             assert_eq!(from_socket_frame(&s), Some(f));
         }
+    }
+
+    #[test]
+    fn an_fd_frame_refused_by_a_classical_interface_is_explained() {
+        let einval = || io::Error::from_raw_os_error(libc::EINVAL);
+        let fd = CanFrame::new_fd(0x610, false, &[0; 32], FdFlags::default()).expect("frame");
+        let e = explain_write_error(einval(), &fd);
+        assert!(e.to_string().contains("does not carry CAN FD"), "{e}");
+        assert!(e.to_string().contains("32 bytes, ID 0x610"), "{e}");
+        let classic = CanFrame::new(0x610, false, &[0; 8]).expect("frame");
+        let e = explain_write_error(einval(), &classic);
+        assert!(!e.to_string().contains("CAN FD"), "{e}");
+        let e = explain_write_error(io::Error::from_raw_os_error(libc::ENETDOWN), &fd);
+        assert!(!e.to_string().contains("CAN FD"), "{e}");
     }
 
     #[test]

@@ -561,7 +561,8 @@ fn write_cycle(sock: &socketcan::CanFdSocket, frames: &[CanFrame; 10]) -> std::i
     use socketcan::Socket;
     for f in frames {
         if let Some(sf) = socket::to_socket_frame(f) {
-            sock.write_frame(&sf)?;
+            sock.write_frame(&sf)
+                .map_err(|e| socket::explain_write_error(e, f))?;
         }
     }
     Ok(())
