@@ -109,6 +109,31 @@ impl RunOptions {
     }
 }
 
+/// `2,-3,4` → roll, pitch, yaw in degrees (each within ±45°).
+pub fn parse_rpy_deg(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("'{x}': {e}")))
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [r, p, y] if v.iter().all(|a| a.is_finite() && a.abs() <= 45.0) => Ok([*r, *p, *y]),
+        _ => Err("expected roll,pitch,yaw in degrees, each within ±45 (e.g. 2,-3,4)".into()),
+    }
+}
+
+/// Apply `--mount-imu` to a loaded drive, saying so.
+fn mount(seq: &mut Sequence, rpy_deg: Option<[f64; 3]>) {
+    if let Some([r, p, y]) = rpy_deg {
+        let rot =
+            nalgebra::Rotation3::from_euler_angles(r.to_radians(), p.to_radians(), y.to_radians());
+        seq.mount_imu(&rot);
+        eprintln!(
+            "{}: IMU samples turned as mounted at roll/pitch/yaw = {r}/{p}/{y} deg (truth unchanged)",
+            seq.name
+        );
+    }
+}
+
 /// `0.95,0.95,0.5,0.5` → thresholds for vel, ang, lat, up.
 pub fn parse_thresholds(s: &str) -> Result<Thresholds, String> {
     let v: Vec<f32> = s
@@ -152,6 +177,10 @@ pub struct ReplayArgs {
     /// Output folder; default out/<sequence name>.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Turn the IMU samples as an IMU mounted off by roll,pitch,yaw degrees (vehicle ← IMU,
+    /// Rz(yaw)·Ry(pitch)·Rx(roll)) would record them; the truth is unchanged.
+    #[arg(long, value_parser = parse_rpy_deg, allow_hyphen_values = true)]
+    pub mount_imu: Option<[f64; 3]>,
 }
 
 #[derive(Args, Debug)]
@@ -167,6 +196,10 @@ pub struct EvalArgs {
     /// Also write one trajectory plot per sequence into this folder.
     #[arg(long)]
     pub plots: Option<PathBuf>,
+    /// Turn the IMU samples as an IMU mounted off by roll,pitch,yaw degrees (vehicle ← IMU,
+    /// Rz(yaw)·Ry(pitch)·Rx(roll)) would record them; the truth is unchanged.
+    #[arg(long, value_parser = parse_rpy_deg, allow_hyphen_values = true)]
+    pub mount_imu: Option<[f64; 3]>,
 }
 
 pub fn main(cli: Cli) -> Result<()> {
@@ -263,7 +296,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
     let mut rows = Vec::new();
     let mut failures = 0;
     for dir in &a.sequences {
-        let seq = match dataset::load(dir) {
+        let mut seq = match dataset::load(dir) {
             Ok(s) => s,
             Err(e) => {
                 eprintln!("skip: {e}");
@@ -272,6 +305,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
             }
         };
         report_rejections(&seq);
+        mount(&mut seq, a.mount_imu);
         let runs = match run_both(&seq, &a.run, &cfg, a.json) {
             Ok(r) => r,
             Err(e) => {
@@ -437,8 +471,9 @@ pub fn format_table(rows: &[TableRow]) -> String {
 }
 
 fn replay_cmd(a: ReplayArgs) -> Result<()> {
-    let seq = dataset::load(&a.sequence)?;
+    let mut seq = dataset::load(&a.sequence)?;
     report_rejections(&seq);
+    mount(&mut seq, a.mount_imu);
     let out = a
         .out
         .clone()
@@ -587,6 +622,7 @@ fn demo(a: DemoArgs) -> Result<()> {
         },
         json: false,
         plots: Some(a.out.clone()),
+        mount_imu: None,
     })?;
     println!("plot: {}", a.out.join("sim_urban.png").display());
     demo_through_can(&a, &drive, &seq)
@@ -705,6 +741,56 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
+
+    #[test]
+    fn mount_imu_takes_signed_degrees_and_refuses_nonsense() {
+        let parse = |extra: &[&str]| {
+            let args = ["rinsw", "eval", "drive"].iter().chain(extra);
+            Cli::try_parse_from(args).map(|c| match c.command {
+                Command::Eval(e) => e.mount_imu,
+                other => panic!("parsed as {other:?}"),
+            })
+        };
+        assert_eq!(parse(&[]).expect("default"), None);
+        assert_eq!(
+            parse(&["--mount-imu", "2,-3,4"]).expect("parses"),
+            Some([2.0, -3.0, 4.0])
+        );
+        assert_eq!(
+            parse(&["--mount-imu", "-2.5,0,0"]).expect("a leading minus"),
+            Some([-2.5, 0.0, 0.0])
+        );
+        for bad in ["2,3", "1,2,3,4", "x,0,0", "0,0,90", "nan,0,0"] {
+            assert!(parse(&["--mount-imu", bad]).is_err(), "{bad}");
+        }
+    }
+
+    /// A drive turned by a mounting: a level, still IMU then sees gravity tilted by the pitch,
+    /// and a turn about the vehicle's up axis shows on the IMU's x axis by the pitch's sine.
+    #[test]
+    fn a_mounted_imu_sees_the_vehicle_s_motion_in_its_own_axes() {
+        let g = Vector3::new(0.0, 0.0, 9.81);
+        let yaw_rate = Vector3::new(0.0, 0.0, 0.5);
+        let mut seq = Sequence {
+            name: "level".into(),
+            source: String::new(),
+            dir: PathBuf::new(),
+            imu: vec![crate::nav::imu::ImuSample::new(0.0, yaw_rate, g)],
+            gt: Vec::new(),
+            rejected: Default::default(),
+        };
+        mount(&mut seq, Some([0.0, 10.0, 0.0]));
+        let s = seq.imu[0];
+        let p = 10f64.to_radians();
+        // IMU ← vehicle is Ry(-p): x_imu = cos p·x_v − sin p·z_v.
+        assert!((s.acc - Vector3::new(-9.81 * p.sin(), 0.0, 9.81 * p.cos())).amax() < 1e-12);
+        assert!((s.gyro - Vector3::new(-0.5 * p.sin(), 0.0, 0.5 * p.cos())).amax() < 1e-12);
+        assert!(
+            (s.acc.norm() - 9.81).abs() < 1e-12,
+            "a rotation keeps the norm"
+        );
+    }
 
     #[test]
     fn replay_takes_the_lstm_weight_storage_and_refuses_an_unknown_one() {

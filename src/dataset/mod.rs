@@ -53,6 +53,19 @@ pub struct Sequence {
     pub rejected: Rejections,
 }
 
+impl Sequence {
+    /// The drive as an IMU mounted off by `vehicle_from_imu` would have recorded it: every
+    /// sample turned into that IMU's frame (ω, f → Rᵀ·ω, Rᵀ·f); the truth, the vehicle's,
+    /// is unchanged. For testing mounting estimation on real drives.
+    pub fn mount_imu(&mut self, vehicle_from_imu: &nalgebra::Rotation3<f64>) {
+        let imu_from_vehicle = vehicle_from_imu.inverse();
+        for s in &mut self.imu {
+            s.gyro = imu_from_vehicle * s.gyro;
+            s.acc = imu_from_vehicle * s.acc;
+        }
+    }
+}
+
 /// Errors of the readers: what, where, and what to do.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
