@@ -176,10 +176,21 @@ fn listen() -> Listener {
 }
 
 impl Listener {
-    /// Wait (at most `timeout`) until `frames` output frames have arrived.
-    fn wait_for(&self, frames: u64, timeout: Duration) {
-        let start = Instant::now();
-        while self.seen.load(Ordering::Relaxed) < frames && start.elapsed() < timeout {
+    /// Wait until `frames` output frames have arrived, or none has for `stall`: a loaded
+    /// machine (the VM emulates its CPU) only slows the frames down, so give up on silence,
+    /// not on a deadline. Returns whether all arrived.
+    fn wait_for(&self, frames: u64, stall: Duration) -> bool {
+        let mut last = (self.seen.load(Ordering::Relaxed), Instant::now());
+        loop {
+            let now = self.seen.load(Ordering::Relaxed);
+            if now >= frames {
+                return true;
+            }
+            if now != last.0 {
+                last = (now, Instant::now());
+            } else if last.1.elapsed() > stall {
+                return false;
+            }
             std::thread::sleep(Duration::from_millis(20));
         }
     }
@@ -318,10 +329,24 @@ fn finish(
 }
 
 fn finish_with(daemon: DaemonChild, listener: Listener, off: Offline) -> Finished {
-    listener.wait_for(10 * off.outputs.len() as u64, Duration::from_secs(60));
+    let expected = 10 * off.outputs.len() as u64;
+    let all_arrived = listener.wait_for(expected, Duration::from_secs(30));
     let (ended, summary) = stop_daemon(daemon);
     let cap = listener.finish();
     let (decoded, dec) = decode(&cap);
+    // What explains a missing cycle, before the cycle-by-cycle comparison.
+    assert_eq!(
+        cap.drops,
+        0,
+        "the listener's socket overflowed ({} frames dropped; its buffer is capped by net.core.rmem_max)",
+        cap.drops
+    );
+    assert!(
+        all_arrived,
+        "{} of {expected} output frames arrived, then none for 30 s; decoder {dec:?}; daemon log:\n{}",
+        cap.frames.len(),
+        ended.log
+    );
     let (dp, dh) = compare(&decoded, &off.outputs);
     Finished {
         summary,

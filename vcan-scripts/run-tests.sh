@@ -21,6 +21,12 @@ if [ "${1:-}" = "--inside" ]; then
   shift
   test_bin=$1; shift
   "$root/vcan-scripts/setup-vcan.sh" vcan0 vcan1
+  if [ "${RINSW_EMULATED:-}" = 1 ]; then
+    # Throwaway VM: let the listener's 4 MiB receive buffer be what it asks for (the default
+    # rmem_max, 208 KiB, holds ~200 ms of output frames, less than a stall of an emulated CPU
+    # on a busy host).
+    sysctl -qw net.core.rmem_max=16777216 || true
+  fi
   export RINSW_VCAN_REQUIRED=1 RAYON_NUM_THREADS=1
   rc=0
   "$test_bin" --test-threads=1 --nocapture "$@" || rc=$?
