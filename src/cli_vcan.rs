@@ -34,7 +34,7 @@ pub fn play_cmd(a: PlayArgs) -> Result<()> {
     let (mut records, reader) = log::read_all(&a.log, Policy::Skip)?;
     if reader.skipped.total() > 0 {
         eprintln!(
-            "{}: {} lines skipped (malformed, CAN FD, remote or error frames)",
+            "{}: {} lines skipped (malformed, remote or error frames)",
             a.log.display(),
             reader.skipped.total()
         );
@@ -56,6 +56,13 @@ pub fn play_cmd(a: PlayArgs) -> Result<()> {
         stats.unsendable,
         stats.max_late_s * 1e3
     );
+    if stats.fd_refused > 0 {
+        eprintln!(
+            "{}: {} CAN FD frames refused: the interface carries classical CAN only \
+             (vcan: `ip link set {0} mtu 72`; a controller: `ip link set {0} type can ... fd on`)",
+            a.interface, stats.fd_refused
+        );
+    }
     Ok(())
 }
 

@@ -187,9 +187,7 @@ fn hint<'a>(want: &str, names: impl Iterator<Item = &'a str>) -> String {
 /// with long names (`System*LongSymbol`) is accepted.
 fn find(db: &Database, message: &str, signal: &str) -> Result<(usize, SignalDef), CodecError> {
     let mi = db
-        .messages
-        .iter()
-        .position(|m| m.is_named(message))
+        .message_index_by_name(message)
         .ok_or_else(|| CodecError::NoMessage {
             message: message.into(),
             db: db.source.to_string(),

@@ -465,14 +465,17 @@ pub struct MessageDef {
 }
 
 impl MessageDef {
-    /// Index of the signal with this name (full or short).
+    /// Index of the signal with this name: a full name first, else a short (`SG_`) one.
     pub fn signal_index(&self, name: &str) -> Option<usize> {
-        self.signals.iter().position(|s| s.is_named(name))
+        self.signals
+            .iter()
+            .position(|s| *s.name == *name)
+            .or_else(|| self.signals.iter().position(|s| s.is_named(name)))
     }
 
-    /// The signal with this name (full or short).
+    /// The signal with this name: a full name first, else a short (`SG_`) one.
     pub fn signal(&self, name: &str) -> Option<&SignalDef> {
-        self.signals.iter().find(|s| s.is_named(name))
+        self.signal_index(name).map(|i| &self.signals[i])
     }
 
     /// Whether `name` is this message's name or its short (`BO_`) name.
@@ -812,9 +815,17 @@ impl Database {
             .and_then(|i| self.messages.get(i))
     }
 
-    /// The message with this name (full or short).
+    /// The message with this name: a full name first, else a short (`BO_`) one.
     pub fn message_by_name(&self, name: &str) -> Option<&MessageDef> {
-        self.messages.iter().find(|m| m.is_named(name))
+        self.message_index_by_name(name).map(|i| &self.messages[i])
+    }
+
+    /// Index of the message with this name: a full name first, else a short (`BO_`) one.
+    pub fn message_index_by_name(&self, name: &str) -> Option<usize> {
+        self.messages
+            .iter()
+            .position(|m| *m.name == *name)
+            .or_else(|| self.messages.iter().position(|m| m.is_named(name)))
     }
 
     /// The DLC check every decoder applies: a frame must carry exactly the message's frame
@@ -904,6 +915,7 @@ fn scan_text(text: &str) -> Scan<'_> {
             });
         } else if let Some(rest) = keyword(line, "SG_") {
             let name = rest.split_whitespace().next().unwrap_or("");
+            let name = name.split(':').next().unwrap_or(name);
             if let Some(m) = messages.last_mut() {
                 m.signals.push((name, i + 1));
             }

@@ -134,6 +134,9 @@ pub struct PlayStats {
     pub retries: u64,
     /// Records with an identifier that cannot be sent (never from a well-formed log).
     pub unsendable: u64,
+    /// CAN FD frames the interface refused (EINVAL: it carries classical CAN only); skipped,
+    /// the classical frames around them are still sent.
+    pub fd_refused: u64,
     /// Largest lateness behind the log's timing, s (`Pace::Original`).
     pub max_late_s: f64,
 }
@@ -176,12 +179,17 @@ pub fn play(
             stats.unsendable += 1;
             continue;
         };
-        loop {
+        let sent = loop {
             match sock.write_frame(&frame) {
-                Ok(()) => break,
+                Ok(()) => break true,
                 Err(e) if e.raw_os_error() == Some(libc::ENOBUFS) => {
                     stats.retries += 1;
                     std::thread::sleep(Duration::from_micros(200));
+                }
+                // A mixed FD log on a classical interface: skip the FD frames, send the rest.
+                Err(e) if r.frame.fd.is_some() && e.raw_os_error() == Some(libc::EINVAL) => {
+                    stats.fd_refused += 1;
+                    break false;
                 }
                 Err(e) => {
                     return Err(PlayError {
@@ -190,8 +198,10 @@ pub fn play(
                     })
                 }
             }
+        };
+        if sent {
+            stats.sent += 1;
         }
-        stats.sent += 1;
     }
     Ok(stats)
 }

@@ -601,3 +601,27 @@ fn a_signal_that_cannot_fit_is_named_with_file_and_line_and_not_decoded() {
         );
     }
 }
+
+/// A name that is one signal's full name and another's short name finds the full one.
+#[test]
+fn a_full_name_wins_over_a_short_one() {
+    const TEXT: &str = r#"VERSION ""
+BU_: ECU
+BO_ 100 M: 8 ECU
+ SG_ Speed : 0|8@1+ (1,0) [0|0] "" ECU
+ SG_ SpeedOfTheRearAxleWithALongNa : 8|8@1+ (1,0) [0|0] "" ECU
+BA_DEF_ SG_ "SystemSignalLongSymbol" STRING ;
+BA_DEF_DEF_ "SystemSignalLongSymbol" "";
+BA_ "SystemSignalLongSymbol" SG_ 100 Speed "SpeedOfTheFrontAxle";
+BA_ "SystemSignalLongSymbol" SG_ 100 SpeedOfTheRearAxleWithALongNa "Speed";
+"#;
+    let db = Database::parse(TEXT, "names.dbc").expect("parses");
+    let m = db.message(100, false).expect("message");
+    assert_eq!(
+        m.signal_index("Speed"),
+        Some(1),
+        "the full name 'Speed', not the short one"
+    );
+    assert_eq!(m.signal_index("SpeedOfTheFrontAxle"), Some(0));
+    assert_eq!(m.signal_index("SpeedOfTheRearAxleWithALongNa"), Some(1));
+}
