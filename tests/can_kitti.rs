@@ -159,12 +159,7 @@ fn encode_with_a_config_writes_what_run_with_that_config_reads() {
     let dbc = tmp.join("fd_imu.dbc");
     std::fs::write(&dbc, fd_imu::DBC).expect("dbc");
     let cfg = tmp.join("fd_imu.toml");
-    // The state file in the scratch folder, not /var/lib/rinsw.
-    let state = format!(
-        "[daemon]\nstate_file = {:?}\n",
-        tmp.join("state.json").display().to_string()
-    );
-    std::fs::write(&cfg, fd_imu::config(&dbc).replace("[daemon]\n", &state)).expect("config");
+    std::fs::write(&cfg, fd_imu::config(&dbc, &tmp.join("state.json"))).expect("config");
     let seq = d.join("kitti/2011_09_26_drive_0009");
     let logp = tmp.join("fd.log");
     rinsw_ok(&[

@@ -941,7 +941,11 @@ fn can_fd_imu_frames_are_read_from_the_bus() {
     let dbc_path = dir.join("fd_imu.dbc");
     std::fs::write(&dbc_path, fd_imu::DBC).expect("dbc");
     let cfg_path = dir.join("fd_imu.toml");
-    std::fs::write(&cfg_path, fd_imu::config(&dbc_path)).expect("config");
+    std::fs::write(
+        &cfg_path,
+        fd_imu::config(&dbc_path, &dir.join("state.json")),
+    )
+    .expect("config");
     let cfg = Config::load_with_env(Some(&cfg_path), std::iter::empty()).expect("config loads");
     let db = Database::load(&dbc_path).expect("fd dbc");
     assert!(db.warnings.is_empty(), "{:?}", db.warnings);

@@ -6,9 +6,10 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use rinsw::can::codec::{AxisMap, CodecConfig, ImuAssembler, NavDecoder, Outcome, TimeSource};
+use rinsw::can::codec::{CodecConfig, ImuAssembler, NavDecoder, Outcome};
 use rinsw::can::dbc::Database;
 use rinsw::can::{CanFrame, FdFlags, FD_LENGTHS};
+use rinsw::config::Config;
 use std::sync::OnceLock;
 
 fn db() -> &'static Database {
@@ -16,7 +17,7 @@ fn db() -> &'static Database {
     DB.get_or_init(|| Database::rinsw().expect("built-in DBC"))
 }
 
-/// The CAN FD IMU of the integration tests: one 32-byte message.
+/// The CAN FD IMU example (`dbc/examples/fd_imu.dbc`): one 32-byte message.
 fn fd_db() -> &'static Database {
     static DB: OnceLock<Database> = OnceLock::new();
     DB.get_or_init(|| {
@@ -25,25 +26,11 @@ fn fd_db() -> &'static Database {
     })
 }
 
+/// The `[can]` mapping of `config/examples/fd_imu.toml`.
 fn fd_cfg() -> CodecConfig {
-    let ax = |s: &str| AxisMap {
-        message: "FdImu".into(),
-        signal: s.into(),
-        scale: 1.0,
-        sign: 1,
-    };
-    let mut c = CodecConfig {
-        counter: "Counter".into(),
-        time: TimeSource::Signal {
-            message: "FdImu".into(),
-            signal: "Time".into(),
-            scale: 1.0,
-        },
-        ..CodecConfig::default()
-    };
-    (c.gyro.x, c.gyro.y, c.gyro.z) = (ax("GyroX"), ax("GyroY"), ax("GyroZ"));
-    (c.acc.x, c.acc.y, c.acc.z) = (ax("AccX"), ax("AccY"), ax("AccZ"));
-    c
+    Config::from_toml_str(include_str!("../../config/examples/fd_imu.toml"))
+        .expect("the FD IMU example config")
+        .can
 }
 
 fn check(asm: &mut ImuAssembler, cfg: &CodecConfig, f: &CanFrame, t: f64) {

@@ -24,7 +24,7 @@
 
 use super::{id_hex, CanFrame, EXTENDED_ID_MASK, STANDARD_ID_MAX};
 use can_dbc::{MessageId, MultiplexIndicator, SignalExtendedValueType};
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::fmt;
 use std::path::Path;
 use std::sync::Arc;
@@ -642,14 +642,13 @@ impl Database {
 
     fn build(dbc: &can_dbc::Dbc, text: &str, source: &str) -> Self {
         let mut warnings = Vec::new();
-        let scan = scan_text(text);
-        let raw_ids = &scan.messages;
+        let raw_ids = scan_text(text);
         let names_match = raw_ids.len() == dbc.messages.len()
             && raw_ids
                 .iter()
                 .zip(&dbc.messages)
                 .all(|(r, m)| r.name == m.name);
-        let fd_format = frame_formats(dbc);
+        let formats = FrameFormats::new(dbc);
         let node_long: HashMap<&str, &str> = dbc
             .attribute_values_node
             .iter()
@@ -781,7 +780,7 @@ impl Database {
                 name: long.unwrap_or(&m.name).into(),
                 short_name: long.map(|_| m.name.as_str().into()),
                 size,
-                fd: size > 8 || fd_format(m.id),
+                fd: size > 8 || formats.is_fd(m.id),
                 transmitter,
                 signals,
                 comment: msg_comments.get(&m.id).map(|c| c.to_string()),
@@ -886,17 +885,13 @@ impl ScannedMessage<'_> {
     }
 }
 
-/// What the text says beyond the parser's view: the `BO_` lines in order and their `SG_` lines.
-struct Scan<'a> {
-    messages: Vec<ScannedMessage<'a>>,
-}
-
 fn keyword<'a>(line: &'a str, kw: &str) -> Option<&'a str> {
     let rest = line.trim_start().strip_prefix(kw)?;
     rest.starts_with([' ', '\t']).then_some(rest)
 }
 
-fn scan_text(text: &str) -> Scan<'_> {
+/// What the text says beyond the parser's view: the `BO_` lines in order and their `SG_` lines.
+fn scan_text(text: &str) -> Vec<ScannedMessage<'_>> {
     let mut messages: Vec<ScannedMessage> = Vec::new();
     for (i, line) in text.lines().enumerate() {
         if let Some(rest) = keyword(line, "BO_") {
@@ -921,7 +916,7 @@ fn scan_text(text: &str) -> Scan<'_> {
             }
         }
     }
-    Scan { messages }
+    messages
 }
 
 /// A string attribute value.
@@ -932,33 +927,60 @@ fn attr_str(v: &can_dbc::AttributeValue) -> Option<&str> {
     }
 }
 
-/// Whether a message is CAN FD by its `VFrameFormat` attribute (an enumeration: the value is
-/// an index into the `BA_DEF_` list, the `BA_DEF_DEF_` default a name).
-fn frame_formats(dbc: &can_dbc::Dbc) -> impl Fn(MessageId) -> bool + '_ {
-    let names: &[String] = dbc
-        .attribute_definitions
-        .iter()
-        .find_map(|d| match d {
-            can_dbc::AttributeDefinition::Message(n, can_dbc::AttributeValueType::Enum(v))
-                if n == "VFrameFormat" =>
-            {
-                Some(v.as_slice())
-            }
-            _ => None,
-        })
-        .unwrap_or(&[]);
-    let name_of = move |v: &can_dbc::AttributeValue| -> Option<String> {
-        match v {
-            can_dbc::AttributeValue::String(s) => Some(s.clone()),
-            can_dbc::AttributeValue::Uint(i) => names.get(*i as usize).cloned(),
-            can_dbc::AttributeValue::Int(i) => names.get(usize::try_from(*i).ok()?).cloned(),
-            can_dbc::AttributeValue::Double(d) => names.get(*d as usize).cloned(),
+/// Whether a message is CAN FD by its `VFrameFormat` attribute (an enumeration: a value is
+/// an index into the `BA_DEF_` list, the `BA_DEF_DEF_` default a name). Built once per file.
+struct FrameFormats {
+    fd: HashSet<MessageId>,
+    set: HashSet<MessageId>,
+    default_fd: bool,
+}
+
+impl FrameFormats {
+    fn new(dbc: &can_dbc::Dbc) -> Self {
+        let names: &[String] =
+            dbc.attribute_definitions
+                .iter()
+                .find_map(|d| match d {
+                    can_dbc::AttributeDefinition::Message(
+                        n,
+                        can_dbc::AttributeValueType::Enum(v),
+                    ) if n == "VFrameFormat" => Some(v.as_slice()),
+                    _ => None,
+                })
+                .unwrap_or(&[]);
+        let is_fd = |v: &can_dbc::AttributeValue| {
+            let name = match v {
+                can_dbc::AttributeValue::String(s) => Some(s.as_str()),
+                can_dbc::AttributeValue::Uint(i) => names.get(*i as usize).map(String::as_str),
+                can_dbc::AttributeValue::Int(i) => usize::try_from(*i)
+                    .ok()
+                    .and_then(|i| names.get(i))
+                    .map(String::as_str),
+                can_dbc::AttributeValue::Double(d) => names.get(*d as usize).map(String::as_str),
+            };
+            name.is_some_and(|n| n.ends_with("CAN_FD"))
+        };
+        let values = dbc
+            .attribute_values_message
+            .iter()
+            .filter(|a| a.name == "VFrameFormat");
+        Self {
+            fd: values
+                .clone()
+                .filter(|a| is_fd(&a.value))
+                .map(|a| a.message_id)
+                .collect(),
+            set: values.map(|a| a.message_id).collect(),
+            default_fd: dbc.attribute_default("VFrameFormat").is_some_and(is_fd),
         }
-    };
-    move |id| {
-        dbc.resolved_message_attribute(id, "VFrameFormat")
-            .and_then(name_of)
-            .is_some_and(|n| n.ends_with("CAN_FD"))
+    }
+
+    fn is_fd(&self, id: MessageId) -> bool {
+        if self.set.contains(&id) {
+            self.fd.contains(&id)
+        } else {
+            self.default_fd
+        }
     }
 }
 

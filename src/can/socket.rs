@@ -187,7 +187,7 @@ pub fn play(
                     std::thread::sleep(Duration::from_micros(200));
                 }
                 // A mixed FD log on a classical interface: skip the FD frames, send the rest.
-                Err(e) if r.frame.fd.is_some() && e.raw_os_error() == Some(libc::EINVAL) => {
+                Err(e) if fd_refused(&e, &r.frame) => {
                     stats.fd_refused += 1;
                     break false;
                 }
@@ -206,10 +206,14 @@ pub fn play(
     Ok(stats)
 }
 
-/// A write error with its likely cause: the kernel refuses an FD frame with EINVAL on an
-/// interface whose MTU is classical CAN's.
+/// The kernel refuses an FD frame with EINVAL on an interface whose MTU is classical CAN's.
+fn fd_refused(e: &io::Error, frame: &CanFrame) -> bool {
+    frame.fd.is_some() && e.raw_os_error() == Some(libc::EINVAL)
+}
+
+/// A write error with its likely cause (see [`fd_refused`]).
 pub fn explain_write_error(e: io::Error, frame: &CanFrame) -> io::Error {
-    if frame.fd.is_some() && e.raw_os_error() == Some(libc::EINVAL) {
+    if fd_refused(&e, frame) {
         io::Error::new(
             e.kind(),
             format!(
