@@ -1,13 +1,20 @@
-//! Right-IEKF step costs (issue target: propagate + lat/up update ≤ 2 µs median).
+//! Right-IEKF step costs. Targets: propagate + lat/up update ≤ 2 µs median for the paper's
+//! filter (#2, 1.87 µs with 15 error states), ≤ 3 µs with the three mounting states (#14).
+//! `held` runs the same 18-state filter with the mounting held (prior 0), so the difference
+//! is what estimating the mounting costs in the update.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
-use rinsw::nav::iekf::{Cov15, FilterConfig, Iekf, ImuInput, NavState};
+use rinsw::nav::iekf::{Cov18, FilterConfig, Iekf, ImuInput, NavState};
 use rinsw::nav::imu::MotionFlags;
 use rinsw::nav::lie::{Se23, So3};
 use std::hint::black_box;
 
 fn filter() -> Iekf {
+    filter_with(FilterConfig::default())
+}
+
+fn filter_with(cfg: FilterConfig) -> Iekf {
     let x = NavState {
         chi: Se23::new(
             So3::exp(&Vector3::new(0.02, -0.01, 1.1)),
@@ -16,8 +23,9 @@ fn filter() -> Iekf {
         ),
         gyro_bias: Vector3::new(1e-3, -2e-3, 5e-4),
         acc_bias: Vector3::new(0.02, -0.01, 0.03),
+        mount: nalgebra::Rotation3::identity(),
     };
-    Iekf::new(x, Cov15::identity() * 1e-3, FilterConfig::default())
+    Iekf::new(x, Cov18::identity() * 1e-3, cfg)
 }
 
 fn bench(c: &mut Criterion) {
@@ -44,6 +52,15 @@ fn bench(c: &mut Criterion) {
     });
     let mut f = filter();
     c.bench_function("iekf/propagate+lat_up_update", |b| {
+        b.iter(|| {
+            f.propagate(black_box(&u), black_box(0.01), black_box(moving));
+            f.update(black_box(&u), black_box(moving))
+        })
+    });
+    let mut held = FilterConfig::default();
+    held.mounting.prior_deg = 0.0;
+    let mut f = filter_with(held);
+    c.bench_function("iekf/propagate+lat_up_update (mounting held)", |b| {
         b.iter(|| {
             f.propagate(black_box(&u), black_box(0.01), black_box(moving));
             f.update(black_box(&u), black_box(moving))

@@ -5,6 +5,7 @@ use crate::detector::amvd::ClassicalConfig;
 use crate::detector::lstm::StreamWeights;
 use crate::detector::Thresholds;
 use crate::eval::{self, Metrics};
+use crate::nav::iekf::MOUNT;
 use crate::pipeline::{NavOutput, PipelineConfig, Status};
 use crate::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method, Run};
 use anyhow::{bail, Context, Result};
@@ -82,6 +83,14 @@ pub struct RunOptions {
     /// AMVD threshold γ on the acceleration variance, (m/s²)² (`--detector amvd`).
     #[arg(long, default_value_t = 1e-3)]
     pub amvd_gamma: f64,
+    /// The IMU's mounting to start from, roll,pitch,yaw degrees (vehicle ← IMU,
+    /// Rz(yaw)·Ry(pitch)·Rx(roll); default 0,0,0).
+    #[arg(long, value_parser = parse_rpy_deg, allow_hyphen_values = true)]
+    pub mounting: Option<[f64; 3]>,
+    /// Prior 1-σ of the mounting about its start value, degrees; 0 holds it there
+    /// (default 5: the mounting is estimated).
+    #[arg(long, value_parser = parse_prior_deg)]
+    pub mounting_prior: Option<f64>,
 }
 
 impl RunOptions {
@@ -94,7 +103,22 @@ impl RunOptions {
             weights: StreamWeights::F32,
             amvd_window: 100,
             amvd_gamma: 1e-3,
+            mounting: None,
+            mounting_prior: None,
         }
+    }
+
+    /// The pipeline's settings: the defaults with this run's mounting.
+    pub fn pipeline_config(&self) -> PipelineConfig {
+        let mut cfg = PipelineConfig::default();
+        let m = &mut cfg.filter.mounting;
+        if let Some(rpy) = self.mounting {
+            m.rpy_deg = rpy;
+        }
+        if let Some(s) = self.mounting_prior {
+            m.prior_deg = s;
+        }
+        cfg
     }
 
     pub fn spec(&self) -> DetectorSpec {
@@ -118,6 +142,14 @@ pub fn parse_rpy_deg(s: &str) -> Result<[f64; 3], String> {
     match v.as_slice() {
         [r, p, y] if v.iter().all(|a| a.is_finite() && a.abs() <= 45.0) => Ok([*r, *p, *y]),
         _ => Err("expected roll,pitch,yaw in degrees, each within ±45 (e.g. 2,-3,4)".into()),
+    }
+}
+
+/// A prior σ in degrees: 0 (held) up to 30.
+fn parse_prior_deg(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if (0.0..=30.0).contains(&v) => Ok(v),
+        _ => Err(format!("expected a σ in degrees from 0 to 30, got '{s}'")),
     }
 }
 
@@ -234,6 +266,10 @@ pub struct TableRow {
     pub aligned_m_ate_m: f64,
     pub final_error_m: f64,
     pub t_rel_pct: Option<f64>,
+    /// The filter's final mounting estimate, vehicle ← IMU, roll/pitch/yaw in degrees
+    /// (Rz(yaw)·Ry(pitch)·Rx(roll)), and its 1-σ about the IMU's axes, degrees.
+    pub mounting_rpy_deg: Option<[f64; 3]>,
+    pub mounting_sigma_deg: Option<[f64; 3]>,
     #[serde(skip)]
     pub metrics: Metrics,
 }
@@ -250,8 +286,25 @@ fn row(name: &str, run: &Run, detector: DetectorKind, m: Metrics) -> TableRow {
         aligned_m_ate_m: m.aligned_m_ate_m,
         final_error_m: m.final_error_m,
         t_rel_pct: m.t_rel_pct,
+        mounting_rpy_deg: final_mounting(run).map(|m| m.0),
+        mounting_sigma_deg: final_mounting(run).map(|m| m.1),
         metrics: m,
     }
+}
+
+/// The last running output's mounting (roll, pitch, yaw) and its σ, degrees.
+fn final_mounting(run: &Run) -> Option<([f64; 3], [f64; 3])> {
+    let o = run
+        .outputs
+        .iter()
+        .rev()
+        .find(|o| o.status == Status::Running)?;
+    let (r, p, y) = o.state.mount.euler_angles();
+    let s = o.sigma.fixed_rows::<3>(MOUNT);
+    Some((
+        [r, p, y].map(f64::to_degrees),
+        [s[0], s[1], s[2]].map(f64::to_degrees),
+    ))
 }
 
 fn progress_bar(name: &str, quiet: bool) -> ProgressBar {
@@ -292,7 +345,7 @@ fn run_both(
 }
 
 fn eval_cmd(a: EvalArgs) -> Result<()> {
-    let cfg = PipelineConfig::default();
+    let cfg = a.run.pipeline_config();
     let mut rows = Vec::new();
     let mut failures = 0;
     for dir in &a.sequences {
@@ -479,7 +532,7 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&seq.name));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let cfg = PipelineConfig::default();
+    let cfg = a.run.pipeline_config();
     let runs = run_both(&seq, &a.run, &cfg, false)?;
     let mut rows = Vec::new();
     let mut plotted = Vec::new();
@@ -515,9 +568,15 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
         eval::tum::write(&out.join("gt.tum"), &gt)?;
     }
     let metrics_path = out.join("metrics.json");
+    // The RINS-W run's mounting at the top level: what the filter learned about this vehicle.
+    let mounting = runs.last().and_then(final_mounting);
     std::fs::write(
         &metrics_path,
-        serde_json::to_string_pretty(&serde_json::json!({ "sequences": rows }))?,
+        serde_json::to_string_pretty(&serde_json::json!({
+            "sequences": rows,
+            "mounting_rpy_deg": mounting.map(|m| m.0),
+            "mounting_sigma_deg": mounting.map(|m| m.1),
+        }))?,
     )
     .with_context(|| format!("writing {}", metrics_path.display()))?;
     plot(&out.join("trajectory.png"), &seq, &plotted)?;
@@ -537,11 +596,18 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
         rinsw.gaps,
         rinsw.updates
     );
+    if let Some(([r, p, y], [sr, sp, sy])) = mounting {
+        println!(
+            "mounting (vehicle <- IMU): roll {r:.2} pitch {p:.2} yaw {y:.2} deg, 1-sigma {sr:.2} / {sp:.2} / {sy:.2} deg"
+        );
+    }
     println!("wrote {}", out.display());
     Ok(())
 }
 
-/// Per-sample CSV: state, body velocity, attitude, biases, 1-σ, flags and scores.
+/// Per-sample CSV, in the vehicle frame: position, world velocity, vehicle-frame velocity,
+/// the vehicle's attitude (rad), biases, 1-σ, flags, scores, and the IMU's mounting (vehicle ←
+/// IMU, degrees) with its 1-σ (degrees, about the IMU's axes).
 fn write_samples_csv(path: &Path, outputs: &[NavOutput]) -> Result<()> {
     let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut w = std::io::BufWriter::new(f);
@@ -549,12 +615,13 @@ fn write_samples_csv(path: &Path, outputs: &[NavOutput]) -> Result<()> {
         w,
         "t,status,px,py,pz,vx,vy,vz,v_fwd,v_lat,v_up,roll,pitch,yaw,bgx,bgy,bgz,bax,bay,baz,\
          sigma_rot_x,sigma_rot_y,sigma_rot_z,sigma_vx,sigma_vy,sigma_vz,sigma_px,sigma_py,sigma_pz,\
-         z_vel,z_ang,z_lat,z_up,s_vel,s_ang,s_lat,s_up,gap"
+         z_vel,z_ang,z_lat,z_up,s_vel,s_ang,s_lat,s_up,gap,\
+         mount_roll_deg,mount_pitch_deg,mount_yaw_deg,sigma_mount_x_deg,sigma_mount_y_deg,sigma_mount_z_deg"
     )?;
     for o in outputs {
         let x = &o.state;
-        let (roll, pitch, yaw) = x.chi.rot.euler_angles();
-        let vb = x.body_velocity();
+        let (roll, pitch, yaw) = x.vehicle_attitude().euler_angles();
+        let vb = x.vehicle_velocity();
         let status = match o.status {
             Status::Initialising => "init",
             Status::Running => "run",
@@ -582,6 +649,13 @@ fn write_samples_csv(path: &Path, outputs: &[NavOutput]) -> Result<()> {
             let _ = write!(line, ",{s:.3}");
         }
         let _ = write!(line, ",{}", o.gap as u8);
+        let (mr, mp, my) = x.mount.euler_angles();
+        for v in [mr, mp, my] {
+            let _ = write!(line, ",{:.4}", v.to_degrees());
+        }
+        for v in o.sigma.iter().skip(MOUNT) {
+            let _ = write!(line, ",{:.4}", v.to_degrees());
+        }
         writeln!(w, "{line}")?;
     }
     w.flush()?;
@@ -659,7 +733,14 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
         sigma_gyro_bias_unknown: 5e-3,
         ..cfg.pipeline.init
     };
-    let (x0, p0) = crate::nav::init::given_state(t0.rot, t0.v, t0.p, &init);
+    let (x0, p0) = crate::nav::init::given_state(
+        t0.rot,
+        t0.v,
+        t0.p,
+        &init,
+        &cfg.pipeline.filter.mounting,
+        None,
+    );
     state::save_atomic(
         &cfg.daemon.state_file,
         &state::State::new(&x0, &p0, t0.t, state::unix_ms_now()),
@@ -693,7 +774,7 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
         summary.gateway.frames_in,
         summary.gateway.samples,
         summary.gateway.outputs,
-        summary.gateway.outputs * 10,
+        summary.gateway.outputs * crate::can::codec::NAV_FRAMES as u64,
         output.display(),
         cfg.detector.kind,
         summary.warm_start

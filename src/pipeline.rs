@@ -14,7 +14,7 @@
 //!   initialising, keeping the last position and heading as the pose to restart from.
 
 use crate::detector::{Detector, Scores, Thresholds};
-use crate::nav::iekf::{Cov15, FilterConfig, Iekf, ImuInput, NavState, Vector15};
+use crate::nav::iekf::{Cov18, FilterConfig, Iekf, ImuInput, NavState, Vector18};
 use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::nav::init::{Alignment, InitConfig};
 use crate::nav::still::{RestSignature, StillWindow, StopFinder};
@@ -92,13 +92,13 @@ pub enum InitMode {
     /// (paper Sec. IV-C-4; [`crate::nav::still`]).
     Stop(InitPose),
     /// Start at the first sample from a given state and covariance.
-    Given(Box<(NavState, Cov15)>),
+    Given(Box<(NavState, Cov18)>),
     /// Resume from a state saved at sample time `t` (the daemon's warm start). When the first
     /// sample follows it on the same clock by at most `limits.max_gap_s`, the state is first
     /// propagated over that interval (as over a gap, with that sample's input): the IMU kept
     /// running while the daemon restarted. Otherwise (the IMU restarted its clock, or a long
     /// outage) it starts from the saved state as it is.
-    Resume(Box<(NavState, Cov15)>, f64),
+    Resume(Box<(NavState, Cov18)>, f64),
 }
 
 /// Pipeline status on each output.
@@ -141,8 +141,13 @@ pub struct NavOutput {
     pub status: Status,
     /// Valid when `status == Running`.
     pub state: NavState,
-    /// 1-σ of the 15 error-state components (ξ_R, ξ_v, ξ_p, e_bω, e_ba).
-    pub sigma: Vector15,
+    /// 1-σ of the 18 error-state components (ξ_R, ξ_v, ξ_p, e_bω, e_ba, δφ_c).
+    pub sigma: Vector18,
+    /// 1-σ of the vehicle's attitude about the world axes (east, north, up): the IMU's
+    /// attitude error and the mounting's together.
+    pub sigma_attitude: Vector3<f64>,
+    /// The filter estimates the mounting (else it is held at its configured value).
+    pub mount_estimated: bool,
     pub scores: Scores,
     pub flags: MotionFlags,
     /// The interval before this sample was a gap.
@@ -323,6 +328,8 @@ impl Pipeline {
                 status: Status::Running,
                 state: f.x,
                 sigma: f.sigma(),
+                sigma_attitude: f.vehicle_attitude_sigma(),
+                mount_estimated: self.cfg.filter.mounting.estimated(),
                 scores,
                 flags,
                 gap,
@@ -335,8 +342,11 @@ impl Pipeline {
                     chi: crate::nav::lie::Se23::identity(),
                     gyro_bias: Vector3::zeros(),
                     acc_bias: Vector3::zeros(),
+                    mount: self.cfg.filter.mounting.rotation(),
                 },
-                sigma: Vector15::from_element(f64::INFINITY),
+                sigma: Vector18::from_element(f64::INFINITY),
+                sigma_attitude: Vector3::from_element(f64::INFINITY),
+                mount_estimated: self.cfg.filter.mounting.estimated(),
                 scores,
                 flags,
                 gap,
@@ -415,7 +425,8 @@ impl Pipeline {
                 if let Some(w) = still {
                     let al = Alignment::from(w);
                     let (yaw, position) = pose.at(al.t_end);
-                    let (x, p) = al.initial_state(yaw, position, &self.cfg.init);
+                    let (x, p) =
+                        al.initial_state(yaw, position, &self.cfg.init, &self.cfg.filter.mounting);
                     self.filter = Some(Iekf::new(x, p, self.cfg.filter));
                     self.alignment = Some(al);
                 }
@@ -435,7 +446,7 @@ impl Pipeline {
     /// After a long gap: forget the filter, keep where it was to restart from there.
     fn restart_initialisation(&mut self) {
         if let Some(f) = self.filter.take() {
-            let (_, _, yaw) = f.x.chi.rot.euler_angles();
+            let (_, _, yaw) = f.x.vehicle_attitude().euler_angles();
             self.init = InitMode::Stop(InitPose::Fixed {
                 yaw,
                 position: f.x.chi.p,
@@ -454,6 +465,7 @@ mod tests {
     use crate::detector::NoDetector;
     use crate::nav::imu::GRAVITY;
     use crate::nav::init::InitConfig;
+    use nalgebra::Rotation3;
 
     fn rest(t: f64) -> ImuSample {
         ImuSample::new(t, Vector3::new(0.001, 0.0, 0.0), -GRAVITY)
@@ -487,9 +499,10 @@ mod tests {
             chi: crate::nav::lie::Se23::identity(),
             gyro_bias: Vector3::new(1e-4, 0.0, 0.0),
             acc_bias: Vector3::zeros(),
+            mount: nalgebra::Rotation3::identity(),
         };
         x.chi.v = Vector3::new(10.0, 0.0, 0.0);
-        let p0 = Cov15::identity() * 1e-4;
+        let p0 = Cov18::identity() * 1e-4;
         let cruise = |t: f64| ImuSample::new(t, Vector3::new(1e-4, 0.0, 0.0), -GRAVITY);
         let resumed = |first: f64| {
             let init = InitMode::Resume(Box::new((x, p0)), 100.0);
@@ -511,6 +524,45 @@ mod tests {
             assert_eq!(out.state.chi.p, Vector3::zeros(), "first sample at {first}");
             assert_eq!(out.state.chi.v, x.chi.v);
         }
+    }
+
+    #[test]
+    fn a_warm_start_keeps_the_mounting_and_reports_the_vehicle_frame() {
+        // Saved: an IMU turned by (2, −3, 4)° in a vehicle heading 30° east of north at 10 m/s.
+        let mount =
+            Rotation3::from_euler_angles(2f64.to_radians(), -3f64.to_radians(), 4f64.to_radians());
+        let vehicle = Rotation3::from_euler_angles(0.0, 0.0, 60f64.to_radians());
+        let x = NavState {
+            chi: crate::nav::lie::Se23::new(
+                vehicle * mount,
+                vehicle * Vector3::new(10.0, 0.0, 0.0),
+                Vector3::zeros(),
+            ),
+            gyro_bias: Vector3::zeros(),
+            acc_bias: Vector3::zeros(),
+            mount,
+        };
+        let mut p0 = Cov18::identity() * 1e-6;
+        p0.fixed_view_mut::<3, 3>(crate::nav::iekf::MOUNT, crate::nav::iekf::MOUNT)
+            .fill_diagonal(1e-4);
+        let init = InitMode::Resume(Box::new((x, p0)), 50.0);
+        // The configured mounting (square) plays no part: the saved one is kept.
+        let mut p = Pipeline::new(PipelineConfig::default(), Box::new(NoDetector), init);
+        // The IMU reads gravity and nothing else, in its own frame.
+        let f = (vehicle * mount).inverse() * -GRAVITY;
+        let out = p
+            .step(&ImuSample::new(50.01, Vector3::zeros(), f))
+            .expect("valid");
+        assert_eq!(out.status, Status::Running);
+        assert!(out.state.mount.angle_to(&mount) < 1e-9);
+        assert!(out.state.vehicle_attitude().angle_to(&vehicle) < 1e-6);
+        let v = out.state.vehicle_velocity();
+        assert!((v - Vector3::new(10.0, 0.0, 0.0)).amax() < 1e-3, "{v}");
+        // In the IMU's own frame the same velocity has a lateral and a vertical part.
+        let vi = out.state.imu_velocity();
+        assert!(vi.y.abs() > 0.5 && vi.z.abs() > 0.4, "{vi}");
+        assert!(out.mount_estimated);
+        assert!((out.sigma[crate::nav::iekf::MOUNT] - 1e-2).abs() < 1e-4);
     }
 
     #[test]

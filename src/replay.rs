@@ -10,7 +10,8 @@ use crate::detector::lstm::{LstmDetector, Model, StreamWeights};
 use crate::detector::oracle::OracleDetector;
 use crate::detector::{Detector, NoDetector, Thresholds};
 use crate::eval::TrajPoint;
-use crate::nav::init::{given_state, Alignment};
+use crate::nav::imu::GRAVITY;
+use crate::nav::init::{given_state, velocity_increment, Alignment, Levelling};
 use crate::nav::still::RestSignature;
 use crate::pipeline::{
     Counters, InitMode, InitPose, NavOutput, Pipeline, PipelineConfig, Rejection, Status,
@@ -199,10 +200,33 @@ impl Run {
             .map(|o| TrajPoint {
                 t: o.t,
                 p: o.state.chi.p,
-                q: UnitQuaternion::from_rotation_matrix(&o.state.chi.rot),
+                q: UnitQuaternion::from_rotation_matrix(&o.state.vehicle_attitude()),
             })
             .collect()
     }
+}
+
+/// How long a truth start levels the IMU over, s: long enough to average the vibration out,
+/// short enough that the truth's velocity change is the vehicle's, not its drift.
+pub const LEVELLING_S: f64 = 1.0;
+
+/// A truth start's [`Levelling`]: the IMU's velocity increment over the first
+/// [`LEVELLING_S`] against the truth's (None when the truth has no velocity there). A stop
+/// levels the IMU from its accelerometer; a drive that starts moving has no stop, and giving
+/// the IMU the vehicle's attitude would leave a mounted-off IMU tilted by its mounting, with
+/// gravity leaking into the velocity until the pseudo-measurements pull it back.
+fn truth_levelling(seq: &Sequence, t0: f64, v0: Vector3<f64>) -> Option<Levelling> {
+    let end = seq.imu.partition_point(|s| s.t <= t0 + LEVELLING_S);
+    let (imu, span) = velocity_increment(seq.imu.get(..end)?);
+    let t1 = t0 + span;
+    let g1 = seq.gt.get(seq.gt.partition_point(|g| g.t < t1 - 1e-6))?;
+    let ok = span > 0.5 * LEVELLING_S
+        && (g1.t - t1).abs() < 0.05
+        && g1.v.iter().chain(v0.iter()).all(|x| x.is_finite());
+    ok.then(|| Levelling {
+        imu,
+        world: g1.v - v0 - GRAVITY * span,
+    })
 }
 
 /// Does the drive start with a stop of ≥ 1 s (gt speed < 0.05 m/s, the data README's stop)?
@@ -314,7 +338,15 @@ pub fn run(
                 Vector3::zeros()
             };
             let rot: Rotation3<f64> = q.to_rotation_matrix();
-            InitMode::Given(Box::new(given_state(rot, v, g.p, &cfg.init)))
+            let level = truth_levelling(seq, first.t, v);
+            InitMode::Given(Box::new(given_state(
+                rot,
+                v,
+                g.p,
+                &cfg.init,
+                &cfg.filter.mounting,
+                level.as_ref(),
+            )))
         }
         _ if seq.gt.is_empty() => InitMode::Stop(InitPose::Fixed {
             yaw: 0.0,

@@ -8,7 +8,7 @@ use rinsw::can::codec::{
 };
 use rinsw::can::dbc::Database;
 use rinsw::detector::Scores;
-use rinsw::nav::iekf::{NavState, Vector15};
+use rinsw::nav::iekf::{NavState, Vector18};
 use rinsw::nav::imu::{ImuSample, MotionFlags};
 use rinsw::nav::lie::Se23;
 use rinsw::pipeline::{Counters, NavOutput, Status};
@@ -33,8 +33,11 @@ fn codecs_do_not_allocate_per_frame() {
             chi: Se23::identity(),
             gyro_bias: Vector3::zeros(),
             acc_bias: Vector3::zeros(),
+            mount: nalgebra::Rotation3::identity(),
         },
-        sigma: Vector15::from_element(0.1),
+        sigma: Vector18::from_element(0.1),
+        sigma_attitude: Vector3::from_element(0.1),
+        mount_estimated: true,
         scores: Scores([0.5; 4]),
         flags: MotionFlags::NONE,
         gap: false,

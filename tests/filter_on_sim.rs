@@ -8,10 +8,11 @@ use nalgebra::{SVector, Vector3};
 use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use rinsw::nav::iekf::{
-    Cov15, FilterConfig, Iekf, ImuInput, MeasurementNoise, NavState, ProcessNoise, BA, BG, DIM,
+    Cov18, FilterConfig, Iekf, ImuInput, MeasurementNoise, MountingConfig, NavState, ProcessNoise,
+    BA, BG, DIM, MOUNT,
 };
 use rinsw::nav::imu::MotionFlags;
-use rinsw::nav::lie::{Se23, Tangent9};
+use rinsw::nav::lie::{Se23, So3, Tangent9};
 use rinsw::sim::{simulate, urban_drive, ImuErrors, SimDrive, TruthState};
 
 fn truth_state(s: &TruthState) -> NavState {
@@ -19,6 +20,7 @@ fn truth_state(s: &TruthState) -> NavState {
         chi: Se23::new(s.rot, s.v, s.p),
         gyro_bias: s.gyro_bias,
         acc_bias: s.acc_bias,
+        mount: nalgebra::Rotation3::identity(),
     }
 }
 
@@ -79,7 +81,7 @@ fn perfect_imu_reproduces_the_truth_over_ten_minutes() {
     );
     let filter = Iekf::new(
         truth_state(&drive.truth[0]),
-        Cov15::identity() * 1e-6,
+        Cov18::identity() * 1e-6,
         FilterConfig::default(),
     );
     let mut worst: f64 = 0.0;
@@ -93,7 +95,7 @@ fn perfect_imu_reproduces_the_truth_over_ten_minutes() {
     assert!(worst < 1e-6, "position error {worst} m");
 }
 
-fn nees(x: &NavState, truth: &NavState, p: &Cov15) -> f64 {
+fn nees(x: &NavState, truth: &NavState, p: &Cov18) -> f64 {
     let xi: Tangent9 = truth.chi.compose(&x.chi.inverse()).log();
     let mut e = SVector::<f64, DIM>::zeros();
     e.fixed_rows_mut::<9>(0).copy_from(&xi);
@@ -101,6 +103,8 @@ fn nees(x: &NavState, truth: &NavState, p: &Cov15) -> f64 {
         .copy_from(&(truth.gyro_bias - x.gyro_bias));
     e.fixed_rows_mut::<3>(BA)
         .copy_from(&(truth.acc_bias - x.acc_bias));
+    e.fixed_rows_mut::<3>(MOUNT)
+        .copy_from(&So3::log(&(x.mount.inverse() * truth.mount)));
     let chol = p.cholesky().expect("P positive definite");
     e.dot(&chol.solve(&e))
 }
@@ -124,11 +128,14 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
             ang: q.gyro,
             ..MeasurementNoise::default()
         },
+        mounting: MountingConfig::default(),
     };
+    // The last three: the mounting's error (no lat/up update here, so it keeps its prior).
     let p0_diag = [
         1e-4, 1e-4, 4e-4, 1e-2, 1e-2, 1e-2, 1e-2, 1e-2, 1e-2, 1e-6, 1e-6, 1e-6, 1e-4, 1e-4, 1e-4,
+        1e-3, 1e-3, 1e-3,
     ];
-    let p0 = Cov15::from_diagonal(&SVector::<f64, DIM>::from_column_slice(&p0_diag));
+    let p0 = Cov18::from_diagonal(&SVector::<f64, DIM>::from_column_slice(&p0_diag));
     let l0 = p0.cholesky().expect("P0").l();
 
     let runs = 25;
@@ -158,6 +165,8 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
             chi: Se23::exp(&-xi).compose(&t0.chi),
             gyro_bias: Vector3::zeros(),
             acc_bias: Vector3::zeros(),
+            // The true mounting is square: R_c = I = R̂_c exp(δφ_c).
+            mount: So3::exp(&-e0.fixed_rows::<3>(MOUNT).into_owned()),
         };
         let filter = Iekf::new(x0, p0, cfg);
         run(&drive, &drive.imu, filter, |n, f| {
@@ -166,13 +175,13 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
             }
         });
     }
-    // runs · mean NEES ~ χ²(15 · runs): 95 % band by the Wilson–Hilferty approximation.
+    // runs · mean NEES ~ χ²(18 · runs): 95 % band by the Wilson–Hilferty approximation.
     let dof = (DIM * runs as usize) as f64;
     let chi2 = |z: f64| dof * (1.0 - 2.0 / (9.0 * dof) + z * (2.0 / (9.0 * dof)).sqrt()).powi(3);
     let (lo, hi) = (chi2(-1.96) / runs as f64, chi2(1.96) / runs as f64);
     let means: Vec<f64> = sum.iter().map(|s| s / runs as f64).collect();
     println!(
-        "mean NEES at 10 s … 110 s: {:?} (95 % band {lo:.2} … {hi:.2}, 15 expected)",
+        "mean NEES at 10 s … 110 s: {:?} (95 % band {lo:.2} … {hi:.2}, {DIM} expected)",
         means
             .iter()
             .map(|m| (m * 100.0).round() / 100.0)

@@ -12,7 +12,7 @@
 mod fd_imu;
 
 use rinsw::can::codec::{AssemblerCounters, CodecConfig, ImuAssembler, ImuEncoder};
-use rinsw::can::codec::{NavDecoder, NavDecoderCounters, NavRecord, Outcome};
+use rinsw::can::codec::{NavDecoder, NavDecoderCounters, NavRecord, Outcome, NAV_FRAMES};
 use rinsw::can::dbc::Database;
 use rinsw::can::log::{imu_records, merge, read_all, write_all, Iface, LogRecord, Pace, Policy};
 use rinsw::can::socket::{self, Capture};
@@ -286,7 +286,7 @@ fn compare(decoded: &[NavRecord], off: &[NavOutput]) -> (f64, f64) {
         assert_eq!(r.running, o.status == Status::Running, "at t = {}", o.t);
         if r.running {
             dp = dp.max((r.position - o.state.chi.p).amax());
-            let (_, _, yaw) = o.state.chi.rot.euler_angles();
+            let (_, _, yaw) = o.state.vehicle_attitude().euler_angles();
             let (_, _, ryaw) = r.roll_pitch_yaw();
             let d = (ryaw - yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
                 - std::f64::consts::PI;
@@ -329,7 +329,7 @@ fn finish(
 }
 
 fn finish_with(daemon: DaemonChild, listener: Listener, off: Offline) -> Finished {
-    let expected = 10 * off.outputs.len() as u64;
+    let expected = NAV_FRAMES as u64 * off.outputs.len() as u64;
     let all_arrived = listener.wait_for(expected, Duration::from_secs(30));
     let (ended, summary) = stop_daemon(daemon);
     let cap = listener.finish();
@@ -657,7 +657,10 @@ fn interface_deleted_and_recreated_mid_run_is_reopened() {
     let pid = daemon.id();
     let listener = listen();
     let mut played = play(&first).sent;
-    listener.wait_for(10 * first.len() as u64 / 3, Duration::from_secs(60));
+    listener.wait_for(
+        NAV_FRAMES as u64 * first.len() as u64 / 3,
+        Duration::from_secs(60),
+    );
     ip(&["link", "del", "dev", IF]);
     std::thread::sleep(Duration::from_millis(700));
     ip(&["link", "add", "dev", IF, "type", "vcan"]);
@@ -737,7 +740,10 @@ fn sigterm_then_restart_warm_starts_from_the_state_file() {
         b,
         listener,
         &second,
-        InitMode::Resume(Box::new(state.to_nav()), state.t),
+        InitMode::Resume(
+            Box::new(state.to_nav(&rinsw::nav::iekf::MountingConfig::default())),
+            state.t,
+        ),
     );
     let (end_a, start_b) = (
         run_a.decoded.last().expect("a"),
@@ -746,13 +752,16 @@ fn sigterm_then_restart_warm_starts_from_the_state_file() {
     let jump = (start_b.position - end_a.position).norm();
     let dheading =
         ((start_b.heading_deg - end_a.heading_deg + 180.0).rem_euclid(360.0) - 180.0).abs();
+    let dmount = (0..3)
+        .map(|i| (start_b.mount_rpy_deg[i] - end_a.mount_rpy_deg[i]).abs())
+        .fold(0.0, f64::max);
     run_b.check_and_print(
         &format!("{scenario} (after restart, vs the offline pipeline started from the state file)"),
         second.len() as u64,
         second.len() as u64,
         &format!(
-            "; across the restart: position step {jump:.3} m, heading step {dheading:.3} deg, saved gyro bias {:?} rad/s",
-            state.gyro_bias
+            "; across the restart: position step {jump:.3} m, heading step {dheading:.3} deg, mounting step {dmount:.3} deg (mounting {:.2?} deg), saved gyro bias {:?} rad/s",
+            end_a.mount_rpy_deg, state.gyro_bias
         ),
     );
     assert_eq!(run_b.summary["warm_start"], true);
@@ -762,6 +771,12 @@ fn sigterm_then_restart_warm_starts_from_the_state_file() {
     );
     assert!(jump < 1.0, "position continues ({jump} m step)");
     assert!(dheading < 0.5, "heading continues ({dheading} deg step)");
+    // The mounting learned in run A is where run B starts (not the configured square one).
+    assert!(
+        state.mounting.is_some(),
+        "the state file keeps the mounting"
+    );
+    assert!(dmount < 0.1, "mounting continues ({dmount} deg step)");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -18,6 +18,7 @@
 
 use super::dbc::{Database, Raw, Saturation, SignalDef, ValueKind};
 use super::{id_hex, CanFrame, FdFlags, MAX_PAYLOAD};
+use crate::nav::iekf::MOUNT;
 use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::pipeline::{Counters, NavOutput, Status};
 use nalgebra::Vector3;
@@ -913,8 +914,11 @@ pub fn nav_crc(id: u32, payload: &[u8]) -> u8 {
     )
 }
 
+/// Frames in one navigation cycle.
+pub const NAV_FRAMES: usize = 11;
+
 /// Output message names, in the order they are sent.
-pub const NAV_MESSAGES: [&str; 10] = [
+pub const NAV_MESSAGES: [&str; NAV_FRAMES] = [
     "NavStatus",
     "NavPositionX",
     "NavPositionY",
@@ -925,6 +929,7 @@ pub const NAV_MESSAGES: [&str; 10] = [
     "NavSlip",
     "NavMotion",
     "NavCounters",
+    "NavMounting",
 ];
 
 /// Detector names and their `Detector` codes (VAL_ table of NavStatus.Detector).
@@ -947,7 +952,7 @@ struct S {
 /// The output signals, resolved once from the DBC.
 #[derive(Debug, Clone)]
 struct NavLayout {
-    ids: [u32; 10],
+    ids: [u32; NAV_FRAMES],
     alive: Vec<SignalDef>,
     gap: S,
     nav_time: S,
@@ -975,11 +980,16 @@ struct NavLayout {
     scores_valid: S,
     rejected: [S; 3],
     gap_count: S,
+    mount_valid: S,
+    mount_estimated: S,
+    mount: [S; 3],
+    sigma_mount_tilt: S,
+    sigma_mount_yaw: S,
 }
 
 impl NavLayout {
     fn new(db: &Database) -> Result<Self, CodecError> {
-        let mut ids = [0u32; 10];
+        let mut ids = [0u32; NAV_FRAMES];
         let mut alive = Vec::new();
         for (k, name) in NAV_MESSAGES.iter().enumerate() {
             let (mi, c) = find(db, name, "Crc")?;
@@ -1054,6 +1064,15 @@ impl NavLayout {
                 s(9, "RejectedRange")?,
             ],
             gap_count: s(9, "GapCount")?,
+            mount_valid: s(10, "MountValid")?,
+            mount_estimated: s(10, "MountEstimated")?,
+            mount: [
+                s(10, "MountRoll")?,
+                s(10, "MountPitch")?,
+                s(10, "MountYaw")?,
+            ],
+            sigma_mount_tilt: s(10, "SigmaMountTilt")?,
+            sigma_mount_yaw: s(10, "SigmaMountYaw")?,
         })
     }
 }
@@ -1092,33 +1111,33 @@ impl NavEncoder {
     }
 
     /// The output IDs, in sending order.
-    pub fn ids(&self) -> [u32; 10] {
+    pub fn ids(&self) -> [u32; NAV_FRAMES] {
         self.l.ids
     }
 
-    /// One navigation cycle: ten frames sharing one alive counter.
+    /// One navigation cycle: [`NAV_FRAMES`] frames sharing one alive counter.
     pub fn encode(
         &mut self,
         out: &NavOutput,
         counters: &Counters,
         detector: &str,
-    ) -> [CanFrame; 10] {
+    ) -> [CanFrame; NAV_FRAMES] {
         let l = &self.l;
         let mut frames = [CanFrame {
             len: 8,
             ..CanFrame::blank()
-        }; 10];
+        }; NAV_FRAMES];
         for (f, id) in frames.iter_mut().zip(l.ids) {
             f.id = id;
         }
         let running = out.status == Status::Running;
         let x = &out.state;
         // Flags and counters: plain values that always fit (saturating where they might not).
-        let put = |frames: &mut [CanFrame; 10], s: &S, v: f64| {
+        let put = |frames: &mut [CanFrame; NAV_FRAMES], s: &S, v: f64| {
             let _ = s.sig.encode(&mut frames[s.msg].data, v, Saturation::Range);
         };
         // Navigation values: saturate to the DBC range; NaN or not running → marker.
-        let nav = |frames: &mut [CanFrame; 10], s: &S, v: f64| -> bool {
+        let nav = |frames: &mut [CanFrame; NAV_FRAMES], s: &S, v: f64| -> bool {
             let d = &mut frames[s.msg].data;
             if running && !v.is_nan() {
                 // Keep one step inside the raw range so a saturated value is not the marker.
@@ -1161,7 +1180,7 @@ impl NavEncoder {
             put(&mut frames, &l.pos_valid[i], (ok_p && ok_s) as u8 as f64);
         }
         // Body velocity.
-        let vb = x.body_velocity();
+        let vb = x.vehicle_velocity();
         let mut ok = true;
         for i in 0..3 {
             ok &= nav(&mut frames, &l.vel[i], vb[i]);
@@ -1173,7 +1192,7 @@ impl NavEncoder {
         }
         put(&mut frames, &l.vel_sigma_valid, ok as u8 as f64);
         // Attitude, OxTS convention.
-        let (roll, pitch, yaw) = x.chi.rot.euler_angles();
+        let (roll, pitch, yaw) = x.vehicle_attitude().euler_angles();
         let mut heading = (90.0 - yaw.to_degrees()).rem_euclid(360.0);
         if heading >= 359.995 {
             heading = 0.0;
@@ -1193,12 +1212,9 @@ impl NavEncoder {
             nav(&mut frames, &l.slip, f64::NAN);
         }
         put(&mut frames, &l.slip_valid, slip_ok as u8 as f64);
-        nav(&mut frames, &l.sigma_heading, out.sigma[2].to_degrees());
-        nav(
-            &mut frames,
-            &l.sigma_tilt,
-            out.sigma[0].hypot(out.sigma[1]).to_degrees(),
-        );
+        let sa = out.sigma_attitude;
+        nav(&mut frames, &l.sigma_heading, sa.z.to_degrees());
+        nav(&mut frames, &l.sigma_tilt, sa.x.hypot(sa.y).to_degrees());
         // Motion profiles.
         let z = out.flags;
         for (s, b) in l.flags.iter().zip([z.vel, z.ang, z.lat, z.up]) {
@@ -1221,6 +1237,25 @@ impl NavEncoder {
             put(&mut frames, s, v as f64);
         }
         put(&mut frames, &l.gap_count, c.gaps as f64);
+        // The mounting.
+        let (mr, mp, my) = x.mount.euler_angles();
+        let mut ok = true;
+        for (s, v) in l.mount.iter().zip([mr, mp, my]) {
+            ok &= nav(&mut frames, s, v.to_degrees());
+        }
+        put(&mut frames, &l.mount_valid, ok as u8 as f64);
+        put(
+            &mut frames,
+            &l.mount_estimated,
+            out.mount_estimated as u8 as f64,
+        );
+        let sm = out.sigma.fixed_rows::<3>(MOUNT);
+        nav(
+            &mut frames,
+            &l.sigma_mount_tilt,
+            sm[0].hypot(sm[1]).to_degrees(),
+        );
+        nav(&mut frames, &l.sigma_mount_yaw, sm[2].to_degrees());
 
         let alive = self.alive;
         self.alive = (self.alive + 1) & 0x0F;
@@ -1276,6 +1311,12 @@ pub struct NavRecord {
     pub rejected_time: u16,
     pub rejected_range: u16,
     pub gap_count: u16,
+    /// The IMU's mounting, vehicle ← IMU: roll, pitch, yaw in degrees (NaN when MountValid = 0).
+    pub mount_rpy_deg: [f64; 3],
+    /// MountEstimated: the filter estimates the mounting (else it is held).
+    pub mount_estimated: bool,
+    pub sigma_mount_tilt_deg: f64,
+    pub sigma_mount_yaw_deg: f64,
 }
 
 impl NavRecord {
@@ -1317,6 +1358,10 @@ impl NavRecord {
             rejected_time: 0,
             rejected_range: 0,
             gap_count: 0,
+            mount_rpy_deg: [f64::NAN; 3],
+            mount_estimated: false,
+            sigma_mount_tilt_deg: f64::NAN,
+            sigma_mount_yaw_deg: f64::NAN,
         }
     }
 }
@@ -1345,7 +1390,7 @@ pub struct NavDecoder {
     pending: NavRecord,
     mask: u16,
     pending_alive: Option<u8>,
-    last_alive: [Option<u8>; 10],
+    last_alive: [Option<u8>; NAV_FRAMES],
     counters: NavDecoderCounters,
 }
 
@@ -1356,7 +1401,7 @@ impl NavDecoder {
             pending: NavRecord::empty(),
             mask: 0,
             pending_alive: None,
-            last_alive: [None; 10],
+            last_alive: [None; NAV_FRAMES],
             counters: NavDecoderCounters::default(),
         })
     }
@@ -1404,7 +1449,7 @@ impl NavDecoder {
         }
         self.read(k, d);
         self.mask |= 1 << k;
-        if self.mask == (1 << 10) - 1 {
+        if self.mask == (1 << NAV_FRAMES) - 1 {
             self.mask = 0;
             self.pending_alive = None;
             self.counters.records += 1;
@@ -1485,6 +1530,15 @@ impl NavDecoder {
                         f32::NAN
                     };
                 }
+            }
+            10 => {
+                let valid = int(&l.mount_valid) != 0;
+                for i in 0..3 {
+                    r.mount_rpy_deg[i] = if valid { val(&l.mount[i]) } else { f64::NAN };
+                }
+                r.mount_estimated = int(&l.mount_estimated) != 0;
+                r.sigma_mount_tilt_deg = val(&l.sigma_mount_tilt);
+                r.sigma_mount_yaw_deg = val(&l.sigma_mount_yaw);
             }
             _ => {
                 r.rejected_nonfinite = int(&l.rejected[0]) as u16;

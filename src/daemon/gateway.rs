@@ -5,7 +5,7 @@
 //! frame can do wrong (wrong DLC, unknown ID, NaN, out of range, duplicates, time going back)
 //! ends as a counted rejection in the assembler or the pipeline, never as a panic.
 
-use crate::can::codec::{AssemblerCounters, ImuAssembler, NavEncoder, Outcome};
+use crate::can::codec::{AssemblerCounters, ImuAssembler, NavEncoder, Outcome, NAV_FRAMES};
 use crate::can::CanFrame;
 use crate::nav::imu::ImuSample;
 use crate::pipeline::{Counters, NavOutput, Pipeline, Status};
@@ -43,7 +43,7 @@ pub struct Gateway {
     counters: GatewayCounters,
     last: Option<NavOutput>,
     last_sample: Option<ImuSample>,
-    frames: [CanFrame; 10],
+    frames: [CanFrame; NAV_FRAMES],
 }
 
 impl Gateway {
@@ -62,7 +62,7 @@ impl Gateway {
             counters: GatewayCounters::default(),
             last: None,
             last_sample: None,
-            frames: [blank; 10],
+            frames: [blank; NAV_FRAMES],
         }
     }
 
@@ -97,7 +97,7 @@ impl Gateway {
     }
 
     /// The frames of the last output cycle.
-    pub fn frames(&self) -> &[CanFrame; 10] {
+    pub fn frames(&self) -> &[CanFrame; NAV_FRAMES] {
         &self.frames
     }
 

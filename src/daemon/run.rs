@@ -16,7 +16,7 @@
 
 use super::gateway::{Gateway, Step};
 use super::{notify, state};
-use crate::can::codec::{ImuAssembler, NavEncoder};
+use crate::can::codec::{ImuAssembler, NavEncoder, NAV_FRAMES};
 use crate::can::dbc::Database;
 use crate::can::log::{write_record, Iface, LogReader, LogRecord, Policy};
 use crate::can::socket;
@@ -86,7 +86,10 @@ pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
                 "warm start from the state file"
             );
             reference = s.rest_reference;
-            (InitMode::Resume(Box::new(s.to_nav()), s.t), true)
+            (
+                InitMode::Resume(Box::new(s.to_nav(&cfg.pipeline.filter.mounting)), s.t),
+                true,
+            )
         }
         Ok(None) => (
             InitMode::Stop(InitPose::Fixed {
@@ -138,7 +141,7 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
     let stop = Arc::new(AtomicBool::new(false));
     install_signal_handlers(&stop)?;
     let (in_tx, in_rx) = sync_channel::<In>(QUEUE);
-    let (out_tx, out_rx) = sync_channel::<(f64, [CanFrame; 10])>(QUEUE);
+    let (out_tx, out_rx) = sync_channel::<(f64, [CanFrame; NAV_FRAMES])>(QUEUE);
 
     let ids = gateway.input_ids();
     let reader = {
@@ -203,7 +206,7 @@ fn pipeline_loop(
     gateway: &mut Gateway,
     cfg: &Config,
     rx: &Receiver<In>,
-    tx: &SyncSender<(f64, [CanFrame; 10])>,
+    tx: &SyncSender<(f64, [CanFrame; NAV_FRAMES])>,
     summary: &mut Summary,
 ) {
     let ping = notify::watchdog_ping_period().filter(|_| cfg.daemon.watchdog);
@@ -338,7 +341,7 @@ fn read_log(path: &Path, pace: Pace, tx: &SyncSender<In>, stop: &AtomicBool) -> 
     Ok(())
 }
 
-fn write_log(path: &Path, rx: Receiver<(f64, [CanFrame; 10])>) -> Result<()> {
+fn write_log(path: &Path, rx: Receiver<(f64, [CanFrame; NAV_FRAMES])>) -> Result<()> {
     let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut w = std::io::BufWriter::new(f);
     let iface = Iface::new("can0").ok_or_else(|| anyhow::anyhow!("interface name"))?;
@@ -505,7 +508,7 @@ fn pending_error(sock: &socketcan::tokio::CanFdSocket) -> Option<std::io::Error>
 fn write_socket(
     ifname: &str,
     retry: (u64, u64),
-    rx: Receiver<(f64, [CanFrame; 10])>,
+    rx: Receiver<(f64, [CanFrame; NAV_FRAMES])>,
     stop: &AtomicBool,
 ) -> Result<OutputCounters> {
     // A plain blocking socket: this thread only writes, one cycle at a time.
@@ -557,7 +560,10 @@ fn write_socket(
     Ok(counters)
 }
 
-fn write_cycle(sock: &socketcan::CanFdSocket, frames: &[CanFrame; 10]) -> std::io::Result<()> {
+fn write_cycle(
+    sock: &socketcan::CanFdSocket,
+    frames: &[CanFrame; NAV_FRAMES],
+) -> std::io::Result<()> {
     use socketcan::Socket;
     for f in frames {
         if let Some(sf) = socket::to_socket_frame(f) {

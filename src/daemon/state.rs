@@ -2,14 +2,16 @@
 //! the IMU biases above all (a gyro bias takes minutes of stops to re-learn), the attitude,
 //! the pose and the full error covariance.
 //!
-//! Format: pretty JSON with a `version` field ([`STATE_VERSION`]), under 10 KB. The
-//! covariance is stored whole (15×15 rows, error-state layout ξ_R, ξ_v, ξ_p, e_bω, e_ba of
-//! `nav::iekf`): the attitude–bias and attitude–position correlations are what keep a
+//! Format: pretty JSON with a `version` field ([`STATE_VERSION`]), under 16 KB. The
+//! covariance is stored whole (18×18 rows, error-state layout ξ_R, ξ_v, ξ_p, e_bω, e_ba, δφ_c
+//! of `nav::iekf`): the attitude–bias and attitude–position correlations are what keep a
 //! warm-started filter consistent (a block-diagonal P would claim a heading better than the
-//! gyro bias allows), and 225 numbers every few seconds cost nothing. Since version 2 it also
-//! keeps the vehicle's at-rest reference ([`RestSignature`]: how this IMU reads at a stop),
-//! which the learned detector reads its inputs against; version 1 files (without it) are
-//! still read.
+//! gyro bias allows), and 324 numbers every few seconds cost nothing. Version 2 added the
+//! vehicle's at-rest reference ([`RestSignature`]: how this IMU reads at a stop), which the
+//! learned detector reads its inputs against; version 3 the IMU's mounting R_c and its three
+//! error states, so that a warm start keeps what the filter learned about how the IMU sits in
+//! the vehicle. Versions 1 and 2 (15×15, no mounting) are still read: the mounting then starts
+//! from the config's, with its prior σ ([`State::to_nav`]).
 //!
 //! Writes are atomic ([`save_atomic`]): temp file in the same directory, fsync, rename over
 //! the old file, fsync the directory. A crash at any point leaves the old file or the new
@@ -21,20 +23,23 @@
 //! save replaces the bad file. A non-finite state (a diverged filter) is never written, so
 //! the last good state survives.
 
-use crate::nav::iekf::{Cov15, NavState, DIM};
+use crate::nav::iekf::{Cov18, MountingConfig, NavState, DIM, MOUNT};
 use crate::nav::lie::Se23;
 use crate::nav::still::RestSignature;
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{Quaternion, Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
 /// Version of the file format this build writes.
-pub const STATE_VERSION: u32 = 2;
+pub const STATE_VERSION: u32 = 3;
 
-/// Versions this build reads (1: before the at-rest reference).
-pub const READABLE_VERSIONS: [u32; 2] = [1, 2];
+/// Versions this build reads (1: before the at-rest reference, 2: before the mounting).
+pub const READABLE_VERSIONS: [u32; 3] = [1, 2, 3];
+
+/// Size of the covariance in versions 1 and 2 (no mounting states).
+const DIM_V2: usize = 15;
 
 /// A unit quaternion, Hamilton convention, scalar first (named fields: no order to guess).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -44,6 +49,26 @@ pub struct Quat {
     pub x: f64,
     pub y: f64,
     pub z: f64,
+}
+
+impl From<&Rotation3<f64>> for Quat {
+    fn from(r: &Rotation3<f64>) -> Self {
+        let q = UnitQuaternion::from_rotation_matrix(r);
+        Self {
+            w: q.w,
+            x: q.i,
+            y: q.j,
+            z: q.k,
+        }
+    }
+}
+
+impl Quat {
+    /// The rotation, normalised.
+    pub fn rotation(&self) -> Rotation3<f64> {
+        UnitQuaternion::from_quaternion(Quaternion::new(self.w, self.x, self.y, self.z))
+            .to_rotation_matrix()
+    }
 }
 
 /// The persisted filter state.
@@ -67,8 +92,11 @@ pub struct State {
     pub gyro_bias: [f64; 3],
     /// Accelerometer bias b_a, m/s².
     pub acc_bias: [f64; 3],
-    /// Error covariance P, row by row.
-    pub covariance: [[f64; DIM]; DIM],
+    /// Error covariance P, row by row: 18×18 (15×15 before version 3).
+    pub covariance: Vec<Vec<f64>>,
+    /// The IMU's mounting R_c, vehicle ← IMU (version 3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mounting: Option<Quat>,
     /// The vehicle's at-rest reference (version 2; absent when no stop was seen yet).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rest_reference: Option<RestSignature>,
@@ -90,7 +118,7 @@ pub enum StateError {
         column: usize,
         message: String,
     },
-    #[error("state file {}: format version {found}, this build reads versions 1 and {STATE_VERSION}", path.display())]
+    #[error("state file {}: format version {found}, this build reads versions 1 to {STATE_VERSION}", path.display())]
     Version { path: PathBuf, found: String },
     #[error("state file {}: {what}", path.display())]
     Invalid { path: PathBuf, what: String },
@@ -98,25 +126,17 @@ pub enum StateError {
 
 impl State {
     /// The state to persist from the filter's x̂ and P at sample time `t`.
-    pub fn new(x: &NavState, p: &Cov15, t: f64, written_unix_ms: u64) -> Self {
-        let q = UnitQuaternion::from_rotation_matrix(&x.chi.rot);
+    pub fn new(x: &NavState, p: &Cov18, t: f64, written_unix_ms: u64) -> Self {
         let arr = |v: &Vector3<f64>| [v.x, v.y, v.z];
-        let mut covariance = [[0.0; DIM]; DIM];
-        for (i, row) in covariance.iter_mut().enumerate() {
-            for (j, c) in row.iter_mut().enumerate() {
-                *c = p[(i, j)];
-            }
-        }
+        let covariance = (0..DIM)
+            .map(|i| (0..DIM).map(|j| p[(i, j)]).collect())
+            .collect();
         Self {
             version: STATE_VERSION,
             written_unix_ms,
             t,
-            attitude: Quat {
-                w: q.w,
-                x: q.i,
-                y: q.j,
-                z: q.k,
-            },
+            attitude: Quat::from(&x.chi.rot),
+            mounting: Some(Quat::from(&x.mount)),
             velocity: arr(&x.chi.v),
             position: arr(&x.chi.p),
             gyro_bias: arr(&x.gyro_bias),
@@ -132,29 +152,67 @@ impl State {
         self
     }
 
-    /// x̂ and P back, ready for `pipeline::InitMode::Resume` (with [`State::t`]). The quaternion is normalised.
-    pub fn to_nav(&self) -> (NavState, Cov15) {
-        let a = &self.attitude;
-        let q = UnitQuaternion::from_quaternion(Quaternion::new(a.w, a.x, a.y, a.z));
+    /// x̂ and P back, ready for `pipeline::InitMode::Resume` (with [`State::t`]). The
+    /// quaternions are normalised. A file from before version 3 has no mounting: it starts
+    /// from `mounting`'s start value, uncorrelated with the rest, with its prior σ.
+    pub fn to_nav(&self, mounting: &MountingConfig) -> (NavState, Cov18) {
         let vec = |v: &[f64; 3]| Vector3::new(v[0], v[1], v[2]);
         let x = NavState {
             chi: Se23::new(
-                q.to_rotation_matrix(),
+                self.attitude.rotation(),
                 vec(&self.velocity),
                 vec(&self.position),
             ),
             gyro_bias: vec(&self.gyro_bias),
             acc_bias: vec(&self.acc_bias),
+            mount: self
+                .mounting
+                .map_or_else(|| mounting.rotation(), |q| q.rotation()),
         };
-        (x, Cov15::from_fn(|i, j| self.covariance[i][j]))
+        let n = self.covariance.len().min(DIM);
+        let mut p = Cov18::zeros();
+        for i in 0..n {
+            for j in 0..n {
+                p[(i, j)] = self.covariance[i][j];
+            }
+        }
+        if self.mounting.is_none() && mounting.estimated() {
+            let s = mounting.prior_deg.to_radians();
+            for i in MOUNT..MOUNT + 3 {
+                p[(i, i)] = s * s;
+            }
+        }
+        (x, p)
+    }
+
+    /// The covariance's size this file's version must have.
+    fn dim(&self) -> usize {
+        if self.version >= 3 {
+            DIM
+        } else {
+            DIM_V2
+        }
     }
 
     /// What makes this state unusable, if anything: non-finite numbers, a quaternion that is
     /// not unit, a covariance that is not symmetric positive semi-definite.
     pub fn check(&self) -> Result<(), String> {
+        let n = self.dim();
+        if self.covariance.len() != n || self.covariance.iter().any(|r| r.len() != n) {
+            return Err(format!(
+                "covariance is not {n}×{n} (version {} has {n} error states)",
+                self.version
+            ));
+        }
+        if self.version >= 3 && self.mounting.is_none() {
+            return Err("no 'mounting' (version 3 has the IMU's mounting)".into());
+        }
         let a = &self.attitude;
+        let mut quats = vec![("attitude", a)];
+        quats.extend(self.mounting.as_ref().map(|m| ("mounting", m)));
         let scalars = [self.t, a.w, a.x, a.y, a.z]
             .into_iter()
+            .chain(self.mounting.iter().flat_map(|m| [m.w, m.x, m.y, m.z]))
             .chain(self.velocity)
             .chain(self.position)
             .chain(self.gyro_bias)
@@ -168,22 +226,24 @@ impl State {
         if let Some(r) = &self.rest_reference {
             r.check()?;
         }
-        let norm = (a.w * a.w + a.x * a.x + a.y * a.y + a.z * a.z).sqrt();
-        if (norm - 1.0).abs() > 1e-6 {
-            return Err(format!("attitude quaternion has norm {norm}, expected 1"));
+        for (name, q) in quats {
+            let norm = (q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z).sqrt();
+            if (norm - 1.0).abs() > 1e-6 {
+                return Err(format!("{name} quaternion has norm {norm}, expected 1"));
+            }
         }
-        let p = Cov15::from_fn(|i, j| self.covariance[i][j]);
+        let p = nalgebra::DMatrix::from_fn(n, n, |i, j| self.covariance[i][j]);
         let scale = p.diagonal().amax().max(f64::MIN_POSITIVE);
-        if let Some(i) = (0..DIM).find(|&i| p[(i, i)] < 0.0) {
+        if let Some(i) = (0..n).find(|&i| p[(i, i)] < 0.0) {
             return Err(format!("covariance has a negative variance at [{i}][{i}]"));
         }
-        let asym = (p - p.transpose()).amax();
+        let asym = (&p - p.transpose()).amax();
         if asym > 1e-9 * scale {
             return Err(format!(
                 "covariance is not symmetric (largest difference {asym:e})"
             ));
         }
-        let min_eig = p.symmetric_eigenvalues().min();
+        let min_eig = p.symmetric_eigen().eigenvalues.min();
         if min_eig < -1e-9 * scale {
             return Err(format!(
                 "covariance is not positive semi-definite (eigenvalue {min_eig:e})"
@@ -319,7 +379,7 @@ mod tests {
         }
     }
 
-    fn sample(seed: f64) -> (NavState, Cov15) {
+    fn sample(seed: f64) -> (NavState, Cov18) {
         let x = NavState {
             chi: Se23::new(
                 Rotation3::from_euler_angles(0.01 * seed, -0.02, 2.5 + seed),
@@ -328,9 +388,10 @@ mod tests {
             ),
             gyro_bias: Vector3::new(1e-4, -2e-4, 3e-4 * seed),
             acc_bias: Vector3::new(0.01, -0.02, 0.03),
+            mount: nalgebra::Rotation3::identity(),
         };
         // A full SPD matrix with correlations: L Lᵀ.
-        let l = Cov15::from_fn(|i, j| {
+        let l = Cov18::from_fn(|i, j| {
             if j <= i {
                 0.01 * (1.0 + ((i * 7 + j * 3) as f64).sin()) + if i == j { 0.1 } else { 0.0 }
             } else {
@@ -350,7 +411,7 @@ mod tests {
         let back = load(&path).expect("load").expect("present");
         assert_eq!(back.version, STATE_VERSION);
         assert_eq!(back.written_unix_ms, 1_700_000_000_123);
-        let (x2, p2) = back.to_nav();
+        let (x2, p2) = back.to_nav(&MountingConfig::default());
         // JSON floats are written shortest-exact; reading them back may differ in the last ulp.
         assert!((x2.chi.rot.matrix() - x.chi.rot.matrix()).amax() < 1e-14);
         assert!((x2.chi.v - x.chi.v).amax() < 1e-12);
@@ -402,15 +463,69 @@ mod tests {
             .contains("rest_reference"));
     }
 
+    /// A file as versions 1 and 2 wrote it: 15×15, no mounting.
+    fn old_json(version: u32) -> String {
+        let (x, p) = sample(1.0);
+        let mut s = State::new(&x, &p, 1.0, 1);
+        s.version = version;
+        s.mounting = None;
+        s.covariance.truncate(DIM_V2);
+        for row in &mut s.covariance {
+            row.truncate(DIM_V2);
+        }
+        serde_json::to_string_pretty(&s).expect("json")
+    }
+
     #[test]
-    fn a_version_1_file_without_a_reference_still_reads() {
-        let text = good_json().replacen("\"version\": 2", "\"version\": 1", 1);
-        assert!(!text.contains("rest_reference"));
-        let dir = TempDir::new("v1");
+    fn version_1_and_2_files_read_with_the_configured_mounting() {
+        let mounting = MountingConfig {
+            rpy_deg: [1.0, -2.0, 3.0],
+            prior_deg: 4.0,
+            ..MountingConfig::default()
+        };
+        for version in [1, 2] {
+            let text = old_json(version);
+            assert!(!text.contains("rest_reference") && !text.contains("mounting"));
+            let dir = TempDir::new(&format!("v{version}"));
+            let path = dir.0.join("state.json");
+            fs::write(&path, text).expect("write");
+            let back = load(&path).expect("old version reads").expect("present");
+            assert_eq!(back.rest_reference, None);
+            let (x, p) = back.to_nav(&mounting);
+            let (x0, p0) = sample(1.0);
+            assert!(x.mount.angle_to(&mounting.rotation()) < 1e-12);
+            assert!((x.chi.p - x0.chi.p).amax() < 1e-9);
+            // The 15 states as saved; the mounting's with its prior, uncorrelated.
+            let old = p.fixed_view::<15, 15>(0, 0).into_owned();
+            assert!((old - p0.fixed_view::<15, 15>(0, 0)).amax() < 1e-15 * p0.amax());
+            let var = 4f64.to_radians().powi(2);
+            for i in MOUNT..DIM {
+                assert!((p[(i, i)] - var).abs() < 1e-15, "{}", p[(i, i)]);
+                assert!((0..MOUNT).all(|j| p[(i, j)] == 0.0 && p[(j, i)] == 0.0));
+            }
+        }
+        // A version 3 file must be 18×18 with its mounting.
+        let text = old_json(2).replacen("\"version\": 2", "\"version\": 3", 1);
+        let msg = write_and_load("v3-small", &text);
+        assert!(msg.contains("covariance is not 18×18"), "{msg}");
+    }
+
+    #[test]
+    fn the_mounting_is_saved_and_restored() {
+        let dir = TempDir::new("mounting");
         let path = dir.0.join("state.json");
-        fs::write(&path, text).expect("write");
-        let back = load(&path).expect("v1 reads").expect("present");
-        assert_eq!(back.rest_reference, None);
+        let (mut x, p) = sample(1.0);
+        x.mount = Rotation3::from_euler_angles(0.03, -0.05, 0.07);
+        save_atomic(&path, &State::new(&x, &p, 5.0, 1)).expect("save");
+        let back = load(&path).expect("load").expect("present");
+        // The configured mounting plays no part once the file has one.
+        let other = MountingConfig {
+            rpy_deg: [9.0, 9.0, 9.0],
+            ..MountingConfig::default()
+        };
+        let (x2, p2) = back.to_nav(&other);
+        assert!(x2.mount.angle_to(&x.mount) < 1e-12);
+        assert!((p2 - p).amax() < 1e-15 * p.amax());
     }
 
     #[test]
@@ -491,10 +606,10 @@ mod tests {
 
     #[test]
     fn wrong_version_is_named() {
-        let text = good_json().replacen("\"version\": 2", "\"version\": 3", 1);
+        let text = good_json().replacen("\"version\": 3", "\"version\": 4", 1);
         let msg = write_and_load("version", &text);
         assert!(
-            msg.contains("format version 3, this build reads versions 1 and 2"),
+            msg.contains("format version 4, this build reads versions 1 to 3"),
             "{msg}"
         );
         let msg = write_and_load("noversion", "{\"t\": 1.0}");

@@ -1,7 +1,8 @@
 //! The Right-Invariant EKF of RINS-W (paper Sec. IV-C, Appendix B).
 //!
-//! State x = (R, v, p, b_ω, b_a) (eq:x), with (R, v, p) = χ ∈ SE_2(3). Error e = (ξ, e_b) ∈ R¹⁵,
-//! right-invariant: χ = exp(ξ) χ̂, b = b̂ + e_b. Propagation is eq:prop1–prop3 with the biases
+//! State x = (R, v, p, b_ω, b_a, R_c) (eq:x, plus the mounting R_c), with (R, v, p) = χ ∈
+//! SE_2(3). Error e = (ξ, e_b, δφ_c) ∈ R¹⁸, right-invariant on χ: χ = exp(ξ) χ̂, b = b̂ + e_b,
+//! and on the right for the mounting: R_c = R̂_c exp(δφ_c). Propagation is eq:prop1–prop3 with the biases
 //! removed from the inputs, the covariance follows the Riccati equation eq:covprop with F and G
 //! of Appendix B, and the motion profiles freeze the state (eq:prop4, eq:prop5) and feed the
 //! pseudo-measurements eq:y_vel, eq:y_ang, eq:y_lat, eq:y_up.
@@ -20,6 +21,12 @@
 //!   `dt_ref / dt` so that the noise per unit of time stays the same (120 Hz WID, 104 Hz comma,
 //!   and time gaps get the uncertainty their length deserves).
 //!
+//! - The mounting R_c (vehicle ← IMU) is not in the paper. Its zero-lateral and zero-vertical
+//!   velocities hold in the vehicle frame, v_c = R_c Rᵀ v, not in the IMU's: an IMU turned by a
+//!   few degrees makes them wrong measurements. R_c is a constant (a tiny random walk) that
+//!   only y_lat / y_up see, as AI-IMU carries its car-to-IMU rotation. With `prior_deg = 0` it
+//!   is held at its configured value and the filter is the paper's.
+//!
 //! Nothing here allocates: fixed-size nalgebra matrices, block-structured products.
 
 use super::imu::{MotionFlags, GRAVITY};
@@ -27,17 +34,21 @@ use super::lie::{skew, Se23, So3, Tangent9};
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 use serde::{Deserialize, Serialize};
 
-/// Error-state layout (paper Sec. IV-C): ξ_R, ξ_v, ξ_p, e_bω, e_ba.
+/// Error-state layout (paper Sec. IV-C): ξ_R, ξ_v, ξ_p, e_bω, e_ba, then the mounting δφ_c.
 pub const ROT: usize = 0;
 pub const VEL: usize = 3;
 pub const POS: usize = 6;
 pub const BG: usize = 9;
 pub const BA: usize = 12;
+/// Mounting error δφ_c: R_c = R̂_c exp(δφ_c), R_c vehicle ← IMU.
+pub const MOUNT: usize = 15;
 /// Dimension of the error state.
-pub const DIM: usize = 15;
+pub const DIM: usize = 18;
+/// Dimension of the process noise w (w_ω, w_a, w_bω, w_ba, w_c).
+pub const NOISE: usize = 15;
 
-pub type Cov15 = SMatrix<f64, DIM, DIM>;
-pub type Vector15 = SVector<f64, DIM>;
+pub type Cov18 = SMatrix<f64, DIM, DIM>;
+pub type Vector18 = SVector<f64, DIM>;
 
 /// Process noise Q (paper Sec. V-A): white noise on the gyro and the accelerometer, random
 /// walk of both biases. Standard deviations per sample at `dt_ref`.
@@ -96,12 +107,48 @@ impl Default for MeasurementNoise {
     }
 }
 
-/// The filter's noise parameters.
+/// The IMU's mounting in the vehicle, R_c (vehicle ← IMU), and how it is estimated.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MountingConfig {
+    /// Start value, degrees: roll, pitch, yaw, applied as Rz(yaw)·Ry(pitch)·Rx(roll).
+    pub rpy_deg: [f64; 3],
+    /// Prior 1-σ of each angle about the start value, degrees (0: held at `rpy_deg`).
+    pub prior_deg: f64,
+    /// Random walk of each angle, degrees per √s (the IMU may shift in its bracket).
+    pub walk_deg_per_sqrt_s: f64,
+}
+
+impl Default for MountingConfig {
+    fn default() -> Self {
+        Self {
+            rpy_deg: [0.0; 3],
+            prior_deg: 5.0,
+            walk_deg_per_sqrt_s: 1e-3,
+        }
+    }
+}
+
+impl MountingConfig {
+    /// The start value as a rotation.
+    pub fn rotation(&self) -> Rotation3<f64> {
+        let [r, p, y] = self.rpy_deg.map(f64::to_radians);
+        Rotation3::from_euler_angles(r, p, y)
+    }
+
+    /// Whether the mounting is estimated.
+    pub fn estimated(&self) -> bool {
+        self.prior_deg > 0.0
+    }
+}
+
+/// The filter's parameters.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FilterConfig {
     pub process: ProcessNoise,
     pub measurement: MeasurementNoise,
+    pub mounting: MountingConfig,
 }
 
 /// The estimated state x̂ (eq:x).
@@ -111,12 +158,25 @@ pub struct NavState {
     pub chi: Se23,
     pub gyro_bias: Vector3<f64>,
     pub acc_bias: Vector3<f64>,
+    /// R_c: the IMU's mounting, vehicle ← IMU.
+    pub mount: Rotation3<f64>,
 }
 
 impl NavState {
-    /// Velocity in the body frame, Rᵀ v (forward, lateral, up).
-    pub fn body_velocity(&self) -> Vector3<f64> {
+    /// Velocity in the IMU frame, Rᵀ v.
+    pub fn imu_velocity(&self) -> Vector3<f64> {
         self.chi.rot.inverse() * self.chi.v
+    }
+
+    /// Velocity in the vehicle frame, R_c Rᵀ v (forward, lateral, up): what y_lat and y_up
+    /// constrain, and what the gateway reports.
+    pub fn vehicle_velocity(&self) -> Vector3<f64> {
+        self.mount * self.imu_velocity()
+    }
+
+    /// Attitude of the vehicle, vehicle → world: R R_cᵀ.
+    pub fn vehicle_attitude(&self) -> Rotation3<f64> {
+        self.chi.rot * self.mount.inverse()
     }
 }
 
@@ -131,12 +191,12 @@ pub struct ImuInput {
 #[derive(Debug, Clone)]
 pub struct Iekf {
     pub x: NavState,
-    pub p: Cov15,
+    pub p: Cov18,
     cfg: FilterConfig,
 }
 
 impl Iekf {
-    pub fn new(x: NavState, p: Cov15, cfg: FilterConfig) -> Self {
+    pub fn new(x: NavState, p: Cov18, cfg: FilterConfig) -> Self {
         Self { x, p, cfg }
     }
 
@@ -154,14 +214,15 @@ impl Iekf {
     }
 
     /// Dense F and G of Appendix B at the current state (reference form; the filter itself
-    /// uses the block-structured products). Columns of G: w_ω, w_a, w_bω, w_ba.
-    pub fn jacobians(&self, dt: f64, z: MotionFlags) -> (Cov15, SMatrix<f64, DIM, 12>) {
+    /// uses the block-structured products). Columns of G: w_ω, w_a, w_bω, w_ba, and the
+    /// mounting's walk w_c (zero when the mounting is held).
+    pub fn jacobians(&self, dt: f64, z: MotionFlags) -> (Cov18, SMatrix<f64, DIM, NOISE>) {
         let r = *self.x.chi.rot.matrix();
         let vr = skew(&self.x.chi.v) * r;
         let pr = skew(&self.x.chi.p) * r;
         let i3 = Matrix3::identity();
-        let mut a = Cov15::zeros();
-        let mut g = SMatrix::<f64, DIM, 12>::zeros();
+        let mut a = Cov18::zeros();
+        let mut g = SMatrix::<f64, DIM, NOISE>::zeros();
         if !z.ang {
             // Everything the gyro error does; it also moves ξ_v, ξ_p while stopped.
             a.fixed_view_mut::<3, 3>(ROT, BG).copy_from(&-r);
@@ -180,21 +241,26 @@ impl Iekf {
         }
         g.fixed_view_mut::<3, 3>(BG, 6).copy_from(&i3);
         g.fixed_view_mut::<3, 3>(BA, 9).copy_from(&i3);
-        (Cov15::identity() + a * dt, g * dt)
+        if self.cfg.mounting.estimated() {
+            g.fixed_view_mut::<3, 3>(MOUNT, 12).copy_from(&i3);
+        }
+        (Cov18::identity() + a * dt, g * dt)
     }
 
     /// Q at this dt: the paper's per-sample variances rescaled by dt_ref / dt (see module doc).
-    pub fn process_covariance(&self, dt: f64) -> SMatrix<f64, 12, 12> {
+    /// The mounting's walk is per √s: its variance over dt is w² dt, so w² / dt here.
+    pub fn process_covariance(&self, dt: f64) -> SMatrix<f64, NOISE, NOISE> {
         let q = &self.cfg.process;
         let scale = q.dt_ref / dt;
-        let d = [q.gyro, q.acc, q.gyro_bias, q.acc_bias];
-        SMatrix::<f64, 12, 12>::from_fn(|i, j| {
-            if i == j {
-                d[i / 3] * d[i / 3] * scale
-            } else {
-                0.0
-            }
-        })
+        let w = self.cfg.mounting.walk_deg_per_sqrt_s.to_radians();
+        let d = [
+            q.gyro * q.gyro * scale,
+            q.acc * q.acc * scale,
+            q.gyro_bias * q.gyro_bias * scale,
+            q.acc_bias * q.acc_bias * scale,
+            w * w / dt,
+        ];
+        SMatrix::<f64, NOISE, NOISE>::from_fn(|i, j| if i == j { d[i / 3] } else { 0.0 })
     }
 
     /// P ← F P Fᵀ + G Q Gᵀ with F = I + A dt (Appendix B), computed block by block:
@@ -216,8 +282,8 @@ impl Iekf {
             z,
         };
 
-        let ap = blocks.apply(&self.p); // A P, 9×15
-        let apt = ap.transpose(); // (A P)ᵀ = P Aᵀ, 15×9
+        let ap = blocks.apply(&self.p); // A P, 9×18
+        let apt = ap.transpose(); // (A P)ᵀ = P Aᵀ, 18×9
         let apat = blocks.apply(&apt); // A P Aᵀ, 9×9
 
         // In place, and symmetric by construction: the same numbers go into each (i, j) and
@@ -274,6 +340,11 @@ impl Iekf {
         add_block(pm, POS, POS, &pp);
         add_block(pm, BG, BG, &(i3 * (q.gyro_bias * q.gyro_bias * scale)));
         add_block(pm, BA, BA, &(i3 * (q.acc_bias * q.acc_bias * scale)));
+        let m = &self.cfg.mounting;
+        if m.estimated() {
+            let w = m.walk_deg_per_sqrt_s.to_radians();
+            add_block(pm, MOUNT, MOUNT, &(i3 * (w * w * dt)));
+        }
     }
 
     /// The update step (eq:gain–eq:upcov) with the pseudo-measurements of the detected
@@ -285,9 +356,17 @@ impl Iekf {
         let mut r = SVector::<f64, 9>::zeros();
         let mut n = SVector::<f64, 9>::zeros();
         let m = self.stack_measurements(u, z, &mut h, &mut r, &mut n);
-        // The 3-column blocks of e that H touches (ROT, VEL, POS, BG, BA): the products
-        // with H skip the others.
-        let blocks = [z.vel, z.vel || z.lat || z.up, false, z.ang, z.vel];
+        // The 3-column blocks of e that H touches (ROT, VEL, POS, BG, BA, MOUNT): the
+        // products with H skip the others.
+        let lat_up = !z.vel && (z.lat || z.up);
+        let blocks = [
+            z.vel,
+            z.vel || lat_up,
+            false,
+            z.ang,
+            z.vel,
+            lat_up && self.cfg.mounting.estimated(),
+        ];
         match m {
             0 => {}
             1 => self.update_rows::<1>(&h, &r, &n, &blocks),
@@ -300,6 +379,72 @@ impl Iekf {
             _ => unreachable!("stack_measurements yields 0–6 or 9 rows"),
         }
         m
+    }
+
+    /// A one-off update of the tilt: the IMU-frame vector `body` is `world` in the world
+    /// frame, R body = world, each axis with σ `sigma`. Used by a truth start to level an IMU
+    /// that starts moving ([`crate::nav::init::Levelling`]); the mounting follows through its
+    /// correlation with the attitude.
+    ///
+    /// The vector's length says nothing about R: the two rows kept are the directions
+    /// perpendicular to it. When `world` is not vertical (a start in a turn), a heading error
+    /// also moves it, along n = e_z × world: that row gets the heading's variance added and
+    /// no heading column, so the update never turns the heading, whose error would drift the
+    /// position (and a truth velocity a few cm/s off would turn it by a degree).
+    pub fn update_tilt(&mut self, body: &Vector3<f64>, world: &Vector3<f64>, sigma: f64) {
+        let seen = self.x.chi.rot * body;
+        let Some(u) = seen.try_normalize(1e-9) else {
+            return;
+        };
+        let n = Vector3::z()
+            .cross(&u)
+            .try_normalize(1e-6)
+            .unwrap_or_else(Vector3::x);
+        let b = u.cross(&n);
+        let mut dtheta = -skew(&seen); // ∂(R body)/∂ξ_R
+        dtheta.column_mut(2).fill(0.0);
+        let heading_var = self.p[(ROT + 2, ROT + 2)].max(0.0) * seen.xy().norm_squared();
+        let innovation = world - seen;
+        let mut h = SMatrix::<f64, 9, DIM>::zeros();
+        let mut r = SVector::<f64, 9>::zeros();
+        let mut noise = SVector::<f64, 9>::zeros();
+        for (row, (dir, extra)) in [(n, heading_var), (b, 0.0)].into_iter().enumerate() {
+            h.fixed_view_mut::<1, 3>(row, ROT)
+                .copy_from(&(dir.transpose() * dtheta));
+            r[row] = dir.dot(&innovation);
+            noise[row] = sigma * sigma + extra;
+        }
+        self.update_rows::<2>(&h, &r, &noise, &[true, false, false, false, false, false]);
+    }
+
+    /// A one-off update: the vehicle's attitude (R R_cᵀ) about each given world axis is that
+    /// of `truth`, with its σ (rad). Its world-frame error is ξ_R − R̂ δφ_c, so this ties the
+    /// IMU's attitude to the mounting about those axes (a truth start: the truth is the
+    /// vehicle's, the IMU's differs by the mounting).
+    pub fn update_vehicle_attitude(
+        &mut self,
+        truth: &Rotation3<f64>,
+        axes: &[(Vector3<f64>, f64)],
+    ) {
+        let e = So3::log(&(truth * self.x.vehicle_attitude().inverse()));
+        let r_hat = *self.x.chi.rot.matrix();
+        let mut h = SMatrix::<f64, 9, DIM>::zeros();
+        let mut r = SVector::<f64, 9>::zeros();
+        let mut noise = SVector::<f64, 9>::zeros();
+        for (row, (axis, sigma)) in axes.iter().take(2).enumerate() {
+            h.fixed_view_mut::<1, 3>(row, ROT)
+                .copy_from(&axis.transpose());
+            h.fixed_view_mut::<1, 3>(row, MOUNT)
+                .copy_from(&(-axis.transpose() * r_hat));
+            r[row] = axis.dot(&e);
+            noise[row] = sigma * sigma;
+        }
+        let blocks = [true, false, false, false, false, true];
+        match axes.len() {
+            0 => {}
+            1 => self.update_rows::<1>(&h, &r, &noise, &blocks),
+            _ => self.update_rows::<2>(&h, &r, &noise, &blocks),
+        }
     }
 
     /// Fill H, the innovation y − h(x̂) and the noise variances for the active profiles.
@@ -330,11 +475,22 @@ impl Iekf {
             n.fixed_rows_mut::<3>(m).fill(mn.vel_a * mn.vel_a);
             m += 3;
         } else {
-            // eq:y_lat, eq:y_up: rows 2 and 3 of the first block of H^VEL.
+            // eq:y_lat, eq:y_up in the vehicle frame: rows 2 and 3 of v_c = R_c Rᵀ v. With
+            // R_c = R̂_c exp(δφ_c), v_c ≈ R̂_c Rᵀ v̂ + R̂_c Rᵀ ξ_v − R̂_c (Rᵀv̂)× δφ_c (the ξ_R
+            // terms cancel, as in the paper's H^VEL).
+            let rc = *self.x.mount.matrix();
+            let h_vel = rc * rt;
+            let h_mount = -rc * skew(&v_body);
+            let v_c = rc * v_body;
+            let estimated = self.cfg.mounting.estimated();
             for (on, axis, sigma) in [(z.lat, 1, mn.lat), (z.up, 2, mn.up)] {
                 if on {
-                    h.fixed_view_mut::<1, 3>(m, VEL).copy_from(&rt.row(axis));
-                    r[m] = -v_body[axis];
+                    h.fixed_view_mut::<1, 3>(m, VEL).copy_from(&h_vel.row(axis));
+                    if estimated {
+                        h.fixed_view_mut::<1, 3>(m, MOUNT)
+                            .copy_from(&h_mount.row(axis));
+                    }
+                    r[m] = -v_c[axis];
                     n[m] = sigma * sigma;
                     m += 1;
                 }
@@ -359,14 +515,14 @@ impl Iekf {
         h_all: &SMatrix<f64, 9, DIM>,
         r_all: &SVector<f64, 9>,
         n_all: &SVector<f64, 9>,
-        blocks: &[bool; 5],
+        blocks: &[bool; 6],
     ) {
         let h: SMatrix<f64, M, DIM> = h_all.fixed_rows::<M>(0).into_owned();
         let r: SVector<f64, M> = r_all.fixed_rows::<M>(0).into_owned();
         let n: SVector<f64, M> = n_all.fixed_rows::<M>(0).into_owned();
 
-        // X Hᵀ for a 15-column X, through the non-zero column blocks of H only.
-        let times_ht = |x: &Cov15| {
+        // X Hᵀ for an 18-column X, through the non-zero column blocks of H only.
+        let times_ht = |x: &Cov18| {
             let mut out = SMatrix::<f64, DIM, M>::zeros();
             for (b, _) in blocks.iter().enumerate().filter(|(_, on)| **on) {
                 out += x.fixed_columns::<3>(3 * b) * h.fixed_columns::<3>(3 * b).transpose();
@@ -374,7 +530,7 @@ impl Iekf {
             out
         };
 
-        let pht = times_ht(&self.p); // 15×M
+        let pht = times_ht(&self.p); // 18×M
         let mut s = SMatrix::<f64, M, M>::zeros();
         for (b, _) in blocks.iter().enumerate().filter(|(_, on)| **on) {
             s += h.fixed_columns::<3>(3 * b) * pht.fixed_rows::<3>(3 * b);
@@ -387,10 +543,10 @@ impl Iekf {
             // Skip this update rather than corrupt the state.
             return;
         };
-        let k = chol.solve(&pht.transpose()).transpose(); // 15×M, K = P Hᵀ S⁻¹
+        let k = chol.solve(&pht.transpose()).transpose(); // 18×M, K = P Hᵀ S⁻¹
         let e = k * r;
 
-        // Joseph form P⁺ = (I − KH) P (I − KH)ᵀ + K N Kᵀ, expanded to avoid 15×15×15 products:
+        // Joseph form P⁺ = (I − KH) P (I − KH)ᵀ + K N Kᵀ, expanded to avoid 18×18×18 products:
         // A = (I − KH) P = P − K (HP);  P⁺ = A − (A Hᵀ − K N) Kᵀ.
         let a = self.p - k * pht.transpose();
         let kn = SMatrix::<f64, DIM, M>::from_fn(|i, j| k[(i, j)] * n[j]);
@@ -400,13 +556,18 @@ impl Iekf {
         self.apply_correction(&e);
     }
 
-    /// χ̂⁺ = exp(ξ⁺) χ̂, b̂⁺ = b̂ + e_b⁺ (eq:upstate), then re-orthonormalise R.
-    fn apply_correction(&mut self, e: &Vector15) {
+    /// χ̂⁺ = exp(ξ⁺) χ̂, b̂⁺ = b̂ + e_b⁺ (eq:upstate), R̂_c⁺ = R̂_c exp(δφ_c⁺), then
+    /// re-orthonormalise the rotations.
+    fn apply_correction(&mut self, e: &Vector18) {
         let xi: Tangent9 = e.fixed_rows::<9>(0).into_owned();
         self.x.chi = self.x.chi.plus_left(&xi);
         self.x.gyro_bias += e.fixed_rows::<3>(BG);
         self.x.acc_bias += e.fixed_rows::<3>(BA);
         self.x.chi.rot = reorthonormalise(&self.x.chi.rot);
+        if self.cfg.mounting.estimated() {
+            let d = e.fixed_rows::<3>(MOUNT).into_owned();
+            self.x.mount = reorthonormalise(&(self.x.mount * So3::exp(&d)));
+        }
     }
 
     fn symmetrise(&mut self) {
@@ -419,8 +580,19 @@ impl Iekf {
         }
     }
 
+    /// 1-σ of the vehicle's attitude (R R_cᵀ) about the world axes: its error is
+    /// ξ_R − R̂ δφ_c, so its covariance is J P Jᵀ with J = [I, −R̂] on (ξ_R, δφ_c).
+    pub fn vehicle_attitude_sigma(&self) -> Vector3<f64> {
+        let r = *self.x.chi.rot.matrix();
+        let prr = self.p.fixed_view::<3, 3>(ROT, ROT);
+        let prm = self.p.fixed_view::<3, 3>(ROT, MOUNT) * r.transpose();
+        let pmm = r * self.p.fixed_view::<3, 3>(MOUNT, MOUNT) * r.transpose();
+        let c = prr - prm - prm.transpose() + pmm;
+        c.diagonal().map(|v| v.max(0.0).sqrt())
+    }
+
     /// 1-σ of the error-state components (sqrt of the diagonal of P).
-    pub fn sigma(&self) -> Vector15 {
+    pub fn sigma(&self) -> Vector18 {
         self.p.diagonal().map(|x| x.max(0.0).sqrt())
     }
 }
@@ -437,9 +609,9 @@ struct ABlocks {
 }
 
 impl ABlocks {
-    /// Rows ROT..POS+3 of A·X for any X with 15 rows:
+    /// Rows ROT..POS+3 of A·X for any X with 18 rows (A is zero outside them):
     /// row ξ_R: −R X_bω; row ξ_v: (g)× X_R − (v)×R X_bω − R X_ba; row ξ_p: X_v − (p)×R X_bω.
-    /// Column by column: a column of X is 15 contiguous numbers (column-major storage), and
+    /// Column by column: a column of X is 18 contiguous numbers (column-major storage), and
     /// each output column is five 3×3 matrix–vector products kept in registers.
     fn apply<const C: usize>(&self, x: &SMatrix<f64, DIM, C>) -> SMatrix<f64, 9, C> {
         let mut out = SMatrix::<f64, 9, C>::zeros();
@@ -488,7 +660,7 @@ pub fn propagate_state(x: &NavState, u: &ImuInput, dt: f64, z: MotionFlags) -> N
 }
 
 #[inline]
-fn add_block(p: &mut Cov15, row: usize, col: usize, b: &Matrix3<f64>) {
+fn add_block(p: &mut Cov18, row: usize, col: usize, b: &Matrix3<f64>) {
     let mut v = p.fixed_view_mut::<3, 3>(row, col);
     v += b;
 }

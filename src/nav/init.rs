@@ -10,10 +10,14 @@
 //! never flag a stop on this one, and the filter would never start. A drive that does not
 //! start stopped waits for its first stop: the pipeline reports `Initialising` until then.
 
-use super::iekf::{Cov15, NavState, BA, BG, POS, ROT, VEL};
+use super::iekf::{
+    Cov18, FilterConfig, Iekf, MountingConfig, NavState, BA, BG, MOUNT, POS, ROT, VEL,
+};
+use super::imu::ImuSample;
 use super::lie::Se23;
+use super::lie::So3;
 use super::still::{StillConfig, StillWindow};
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// Initialisation settings.
@@ -112,22 +116,32 @@ impl Alignment {
         (roll, pitch)
     }
 
-    /// The initial state: attitude from roll/pitch and the given heading, at rest at
-    /// `position`, gyro bias = mean rate, accelerometer bias zero (unobservable at rest).
+    /// The initial state: the IMU's roll and pitch from the mean specific force, its heading
+    /// such that the vehicle (through the mounting's start value) has the given heading `yaw`;
+    /// at rest at `position`, gyro bias = mean rate, accelerometer bias zero (unobservable at
+    /// rest).
+    ///
+    /// The IMU's heading is the vehicle's plus the mounting's: while the mounting is uncertain,
+    /// so is the heading, by the same amount. The covariance says so (the heading error and
+    /// the mounting error are correlated), or the first lateral update would turn the IMU
+    /// without turning the vehicle. Roll and pitch come from gravity and do not depend on it.
     pub fn initial_state(
         &self,
         yaw: f64,
         position: Vector3<f64>,
         cfg: &InitConfig,
-    ) -> (NavState, Cov15) {
+        mounting: &MountingConfig,
+    ) -> (NavState, Cov18) {
         let (roll, pitch) = self.roll_pitch();
-        let rot = Rotation3::from_euler_angles(roll, pitch, yaw);
+        let mount = mounting.rotation();
+        let rot = imu_attitude(roll, pitch, yaw, &mount);
         let x = NavState {
             chi: Se23::new(rot, Vector3::zeros(), position),
             gyro_bias: self.mean_gyro,
             acc_bias: Vector3::zeros(),
+            mount,
         };
-        let mut p = Cov15::zeros();
+        let mut p = Cov18::zeros();
         // ξ_R is a world-frame error: x, y tilt about the level axes, z about the vertical.
         let rp = cfg.sigma_roll_pitch * cfg.sigma_roll_pitch;
         set_diag(&mut p, ROT, [rp, rp, cfg.sigma_yaw * cfg.sigma_yaw]);
@@ -135,24 +149,101 @@ impl Alignment {
         set_diag(&mut p, POS, [cfg.sigma_pos * cfg.sigma_pos; 3]);
         set_diag(&mut p, BG, [cfg.sigma_gyro_bias * cfg.sigma_gyro_bias; 3]);
         set_diag(&mut p, BA, [cfg.sigma_acc_bias * cfg.sigma_acc_bias; 3]);
+        if mounting.estimated() {
+            let prior = Matrix3::identity() * mounting.prior_deg.to_radians().powi(2);
+            let up = Matrix3::from_diagonal(&Vector3::z());
+            add_mounting_prior(&mut p, &rot, &prior, &up);
+        }
         (x, p)
     }
 }
 
-/// An initial state given from outside (ground truth, a saved state): biases zero unless given,
-/// with the "no stop seen yet" uncertainties.
+/// The IMU attitude with this roll and pitch whose vehicle, R R_cᵀ, has heading `yaw`.
+fn imu_attitude(roll: f64, pitch: f64, yaw: f64, mount: &Rotation3<f64>) -> Rotation3<f64> {
+    // The vehicle's heading moves one for one with the IMU's for a mounting of a few degrees:
+    // a fixed-point iteration converges in a few steps.
+    let mut imu_yaw = yaw;
+    for _ in 0..6 {
+        let r = Rotation3::from_euler_angles(roll, pitch, imu_yaw);
+        let (_, _, vehicle_yaw) = (r * mount.inverse()).euler_angles();
+        let d = yaw - vehicle_yaw;
+        imu_yaw += d.sin().atan2(d.cos());
+    }
+    Rotation3::from_euler_angles(roll, pitch, imu_yaw)
+}
+
+/// The mounting's prior `pc` (about the IMU's axes), and the attitude error it implies: with
+/// R = R_v R_c, an error δφ_c of the mounting is an error R̂ δφ_c of the IMU's attitude in the
+/// world frame, of which `axes` (a projection onto world axes) is not known from elsewhere.
+fn add_mounting_prior(p: &mut Cov18, rot: &Rotation3<f64>, pc: &Matrix3<f64>, axes: &Matrix3<f64>) {
+    let pc = *pc;
+    let coupling = axes * rot.matrix() * pc; // Cov(ξ_R, δφ_c)
+    let mut rr = p.fixed_view_mut::<3, 3>(ROT, ROT);
+    rr += coupling * rot.matrix().transpose() * axes.transpose();
+    p.fixed_view_mut::<3, 3>(ROT, MOUNT).copy_from(&coupling);
+    p.fixed_view_mut::<3, 3>(MOUNT, ROT)
+        .copy_from(&coupling.transpose());
+    p.fixed_view_mut::<3, 3>(MOUNT, MOUNT).copy_from(&pc);
+}
+
+/// σ of each axis of a [`Levelling`]'s velocity increments, m/s: the truth's velocity noise
+/// and a second of accelerometer noise (a 0.3° tilt against the 9.8 m/s of gravity).
+pub const LEVELLING_SIGMA: f64 = 0.05;
+
+/// The same velocity change seen by the IMU and from outside, for levelling an IMU that starts
+/// moving: what a stop tells (where the IMU's "up" is), without the stop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Levelling {
+    /// Σ ΔR_k f_k dt over the first samples, in the IMU frame at the first one (ΔR_k from the
+    /// gyro): [`velocity_increment`].
+    pub imu: Vector3<f64>,
+    /// The same interval's v(t₁) − v(t₀) − g (t₁ − t₀) in the world frame (from the truth's
+    /// velocity): what the IMU's specific force integrates to.
+    pub world: Vector3<f64>,
+}
+
+/// Σ ΔR_k f_k dt over `samples` (sample k held until k+1), with ΔR_k the gyro's rotation
+/// since the first sample, and the interval's length. Rotation during the interval (a turn)
+/// is accounted for, so this is the IMU-frame view of the velocity change minus gravity.
+pub fn velocity_increment(samples: &[ImuSample]) -> (Vector3<f64>, f64) {
+    let mut dr = Rotation3::identity();
+    let mut sum = Vector3::zeros();
+    let mut span = 0.0;
+    for w in samples.windows(2) {
+        let dt = w[1].t - w[0].t;
+        sum += dr * w[0].acc * dt;
+        dr *= So3::exp(&(w[0].gyro * dt));
+        span += dt;
+    }
+    (sum, span)
+}
+
+/// An initial state given from outside for the vehicle (ground truth in evaluations): its
+/// attitude `rot` (vehicle → world), velocity and position. Biases zero, with the "no stop seen
+/// yet" uncertainties.
+///
+/// The IMU's attitude is the vehicle's through the mounting's start value, and is as uncertain
+/// as the mounting is (fully correlated). A [`Levelling`] then tells the filter where the IMU's
+/// "up" is, as a stop would, through one update ([`Iekf::update_tilt`]): the IMU's tilt
+/// and with it the mounting's roll and pitch become known to a few tenths of a degree, the
+/// heading about gravity keeps the mounting's prior.
 pub fn given_state(
     rot: Rotation3<f64>,
     v: Vector3<f64>,
     p: Vector3<f64>,
     cfg: &InitConfig,
-) -> (NavState, Cov15) {
+    mounting: &MountingConfig,
+    level: Option<&Levelling>,
+) -> (NavState, Cov18) {
+    let mount = mounting.rotation();
+    let imu = rot * mount;
     let x = NavState {
-        chi: Se23::new(rot, v, p),
+        chi: Se23::new(imu, v, p),
         gyro_bias: Vector3::zeros(),
         acc_bias: Vector3::zeros(),
+        mount,
     };
-    let mut cov = Cov15::zeros();
+    let mut cov = Cov18::zeros();
     let rp = cfg.sigma_roll_pitch * cfg.sigma_roll_pitch;
     set_diag(&mut cov, ROT, [rp, rp, cfg.sigma_yaw * cfg.sigma_yaw]);
     set_diag(
@@ -167,10 +258,54 @@ pub fn given_state(
         [cfg.sigma_gyro_bias_unknown * cfg.sigma_gyro_bias_unknown; 3],
     );
     set_diag(&mut cov, BA, [cfg.sigma_acc_bias * cfg.sigma_acc_bias; 3]);
-    (x, cov)
+    if !mounting.estimated() {
+        return (x, cov);
+    }
+    let prior = Matrix3::identity() * mounting.prior_deg.to_radians().powi(2);
+    let Some(l) = level else {
+        // The truth's attitude is the vehicle's: the IMU's is off by the whole mounting.
+        add_mounting_prior(&mut cov, &imu, &prior, &Matrix3::identity());
+        return (x, cov);
+    };
+    // The IMU's attitude is as uncertain as the mounting makes it, uncorrelated at first.
+    // Its tilt is then pinned by the velocity increments, which do not depend on how the
+    // truth defines its frame, and the truth tells the vehicle's heading and roll: the IMU's
+    // differ from them by the mounting's yaw and roll. Not its pitch: a truth frame need not
+    // be the one in which the vehicle's velocity points forward (KITTI's OXTS frame is
+    // 0.3–0.7° nose-up of the direction of travel), and pitch is what the zero-vertical-
+    // velocity updates measure best.
+    // The IMU's heading is not known at all until the vehicle's is tied to it below (through
+    // the mounting's yaw, which keeps its prior): 10× the prior, wide but still linear.
+    let wide = prior[(0, 0)].max(cfg.sigma_roll_pitch.powi(2));
+    set_diag(&mut cov, ROT, [wide, wide, 100.0 * wide]);
+    set_diag(&mut cov, MOUNT, [prior[(0, 0)]; 3]);
+    let filter_cfg = FilterConfig {
+        mounting: *mounting,
+        ..FilterConfig::default()
+    };
+    let mut f = Iekf::new(x, cov, filter_cfg);
+    // A tilt of several degrees is too far for one linearised update: the same measurement
+    // in steps, each with its share of the information (noise × √steps), re-linearised in
+    // between (a recursive update).
+    let steps = 4.0_f64;
+    for _ in 0..steps as usize {
+        f.update_tilt(&l.imu, &l.world, LEVELLING_SIGMA * steps.sqrt());
+    }
+    let forward = rot * Vector3::x();
+    let forward = Vector3::new(forward.x, forward.y, 0.0)
+        .try_normalize(1e-9)
+        .unwrap_or_else(Vector3::x);
+    f.update_vehicle_attitude(
+        &rot,
+        &[
+            (Vector3::z(), cfg.sigma_yaw),
+            (forward, cfg.sigma_roll_pitch),
+        ],
+    );
+    (f.x, f.p)
 }
 
-fn set_diag(p: &mut Cov15, at: usize, d: [f64; 3]) {
+fn set_diag(p: &mut Cov18, at: usize, d: [f64; 3]) {
     for (k, v) in d.into_iter().enumerate() {
         p[(at + k, at + k)] = v;
     }
@@ -217,10 +352,122 @@ mod tests {
             a.duration_s
         );
         assert_eq!(a.samples, 150);
-        let (x, p) = a.initial_state(1.0, Vector3::new(1.0, 2.0, 3.0), &cfg);
+        let (x, p) = a.initial_state(
+            1.0,
+            Vector3::new(1.0, 2.0, 3.0),
+            &cfg,
+            &MountingConfig::default(),
+        );
         // 150 samples of 0.01 m/s² noise: the mean tilts by ~1e-4 rad.
         assert_relative_eq!(x.chi.rot.matrix(), truth.matrix(), epsilon = 1e-3);
         assert_relative_eq!(x.gyro_bias, bias, epsilon = 3e-4);
+        assert!(p.cholesky().is_some());
+    }
+
+    fn deg(r: f64, p: f64, y: f64) -> Rotation3<f64> {
+        Rotation3::from_euler_angles(r.to_radians(), p.to_radians(), y.to_radians())
+    }
+
+    #[test]
+    fn velocity_increment_follows_the_gyro_through_a_turn() {
+        // A quarter turn at constant rate in 1 s; in the world the specific force is constant.
+        let rate = std::f64::consts::FRAC_PI_2;
+        let world = Vector3::new(0.5, -0.2, 9.81);
+        let samples: Vec<ImuSample> = (0..=1000)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                let r = Rotation3::from_euler_angles(0.0, 0.0, rate * t);
+                ImuSample::new(t, Vector3::new(0.0, 0.0, rate), r.inverse() * world)
+            })
+            .collect();
+        let (sum, span) = velocity_increment(&samples);
+        assert!((span - 1.0).abs() < 1e-12);
+        // In the frame of the first sample, which is the world's here.
+        assert!((sum - world).norm() < 2e-3, "{sum}");
+    }
+
+    #[test]
+    fn a_truth_start_levels_a_mounted_imu_and_ties_roll_and_heading_to_the_vehicle() {
+        let cfg = InitConfig::default();
+        let mounting = MountingConfig::default();
+        let vehicle = deg(1.0, -2.0, 30.0);
+        let true_mount = deg(2.0, -3.0, 4.0);
+        let imu = vehicle * true_mount;
+        // One second of cruise, no rotation. (Braking or a turn would tilt this vector: the
+        // IMU's tilt about its horizontal part then mixes with its heading, which the mounting's
+        // yaw makes uncertain, and the levelling leaves that part to the later updates.)
+        let world = -GRAVITY;
+        let level = Levelling {
+            imu: imu.inverse() * world,
+            world,
+        };
+        let v = vehicle * Vector3::new(10.0, 0.0, 0.0);
+        let (x, p) = given_state(vehicle, v, Vector3::zeros(), &cfg, &mounting, Some(&level));
+        // The IMU's "up" is its own, to the levelling's accuracy (0.05 m/s on 9.8 m/s).
+        let up = |r: &Rotation3<f64>| r.inverse() * Vector3::z();
+        let tilt = up(&x.chi.rot).angle(&up(&imu)).to_degrees();
+        assert!(tilt < 0.05, "{tilt}°");
+        // The vehicle keeps the truth's heading and roll; its pitch is left to the updates.
+        let (vr, _, vy) = x.vehicle_attitude().euler_angles();
+        assert!(
+            (vr - 1f64.to_radians()).abs() < 0.05f64.to_radians(),
+            "{vr}"
+        );
+        assert!(
+            (vy - 30f64.to_radians()).abs() < 0.05f64.to_radians(),
+            "{vy}"
+        );
+        // So the mounting's roll is known, its pitch and yaw keep their prior.
+        let (mr, _, _) = x.mount.euler_angles();
+        // (To second order: Euler roll is not quite the rotation about the forward axis.)
+        assert!((mr - 2f64.to_radians()).abs() < 0.3f64.to_radians(), "{mr}");
+        let s = |i: usize| p[(MOUNT + i, MOUNT + i)].sqrt().to_degrees();
+        assert!(
+            s(0) < 1.0 && s(1) > 4.0 && s(2) > 4.0,
+            "{} {} {}",
+            s(0),
+            s(1),
+            s(2)
+        );
+        assert!(p.cholesky().is_some());
+        // Without a levelling, the truth's attitude is the vehicle's and the IMU's is off by
+        // the whole mounting: the start value is the vehicle's, with the prior correlated.
+        let (x, p) = given_state(vehicle, v, Vector3::zeros(), &cfg, &mounting, None);
+        assert!((x.chi.rot.matrix() - vehicle.matrix()).amax() < 1e-12);
+        let c = p[(ROT, MOUNT)] / (p[(ROT, ROT)] * p[(MOUNT, MOUNT)]).sqrt();
+        assert!(c.abs() > 0.5, "correlation {c}");
+        assert!(p.cholesky().is_some());
+    }
+
+    #[test]
+    fn a_stop_start_gives_the_vehicle_the_heading_through_the_configured_mounting() {
+        let cfg = InitConfig::default();
+        let mounting = MountingConfig {
+            rpy_deg: [0.0, 0.0, 6.0],
+            ..MountingConfig::default()
+        };
+        let imu = deg(0.5, -1.0, 46.0);
+        let al = Alignment {
+            t_end: 2.0,
+            duration_s: 1.5,
+            samples: 150,
+            mean_acc: imu.inverse() * -GRAVITY,
+            mean_gyro: Vector3::zeros(),
+        };
+        let (x, p) = al.initial_state(40f64.to_radians(), Vector3::zeros(), &cfg, &mounting);
+        // Roll and pitch from gravity, heading about 40° + the mounting's 6°.
+        let up = |r: &Rotation3<f64>| r.inverse() * Vector3::z();
+        assert!(up(&x.chi.rot).angle(&up(&imu)) < 1e-9);
+        assert!(
+            x.chi.rot.angle_to(&imu) < 1e-3,
+            "{}",
+            x.chi.rot.angle_to(&imu)
+        );
+        let (_, _, vy) = x.vehicle_attitude().euler_angles();
+        assert!((vy - 40f64.to_radians()).abs() < 1e-9);
+        // Only the heading is correlated with the mounting.
+        assert!(p[(ROT + 2, MOUNT + 2)].abs() > 0.5 * p[(MOUNT + 2, MOUNT + 2)]);
+        assert!(p[(ROT, MOUNT)].abs() < 1e-12 && p[(ROT + 1, MOUNT + 1)].abs() < 1e-12);
         assert!(p.cholesky().is_some());
     }
 }

@@ -1,6 +1,6 @@
 use super::*;
 use crate::detector::Scores;
-use crate::nav::iekf::{NavState, Vector15};
+use crate::nav::iekf::{NavState, Vector18};
 use crate::nav::lie::Se23;
 use nalgebra::Rotation3;
 use proptest::prelude::*;
@@ -490,11 +490,15 @@ fn config_errors_name_what_to_fix() {
     assert_eq!(partial.max_acc, 50.0);
 }
 
+/// A running output whose vehicle has attitude (0.02, −0.05, 0.3) rad and vehicle-frame
+/// velocity (12, 0.4, −0.05) m/s, with an IMU mounted a few degrees off.
 fn nav_output(status: Status) -> NavOutput {
-    let rot = Rotation3::from_euler_angles(0.02, -0.05, 0.3);
-    let v = rot * Vector3::new(12.0, 0.4, -0.05);
-    let mut sigma = Vector15::zeros();
-    for i in 0..15 {
+    let vehicle = Rotation3::from_euler_angles(0.02, -0.05, 0.3);
+    let mount = Rotation3::from_euler_angles(0.03, -0.04, 0.05);
+    let rot = vehicle * mount;
+    let v = vehicle * Vector3::new(12.0, 0.4, -0.05);
+    let mut sigma = Vector18::zeros();
+    for i in 0..18 {
         sigma[i] = 0.001 * (i + 1) as f64;
     }
     NavOutput {
@@ -508,8 +512,11 @@ fn nav_output(status: Status) -> NavOutput {
             },
             gyro_bias: Vector3::zeros(),
             acc_bias: Vector3::zeros(),
+            mount,
         },
         sigma,
+        sigma_attitude: Vector3::new(0.001, 0.002, 0.003),
+        mount_estimated: true,
         scores: Scores([0.1, 0.99, 0.5, 1.0]),
         flags: MotionFlags::from_bits(0b1010),
         gap: true,
@@ -529,7 +536,7 @@ fn counters() -> Counters {
     }
 }
 
-fn encode_decode(out: &NavOutput, det: &str) -> (NavRecord, [CanFrame; 10]) {
+fn encode_decode(out: &NavOutput, det: &str) -> (NavRecord, [CanFrame; NAV_FRAMES]) {
     let db = db();
     let mut enc = NavEncoder::new(&db, NavEncoderConfig::default()).expect("encoder");
     let mut dec = NavDecoder::new(&db).expect("decoder");
@@ -549,14 +556,14 @@ fn nav_output_round_trips_within_quantisation() {
     let (r, frames) = encode_decode(&out, "lstm");
     assert_eq!(
         frames.map(|f| f.id),
-        [0x600, 0x601, 0x602, 0x603, 0x604, 0x605, 0x606, 0x607, 0x608, 0x609]
+        [0x600, 0x601, 0x602, 0x603, 0x604, 0x605, 0x606, 0x607, 0x608, 0x609, 0x60A]
     );
     assert!(r.running && r.gap);
     assert!((r.t - 123.4567).abs() < 1e-9);
     assert_eq!((r.detector, r.update_rows), (2, 3));
     assert_eq!(r.reinitialisations, 63, "saturates");
     assert!((r.position - out.state.chi.p).amax() <= 0.0005 + 1e-9);
-    let vb = out.state.body_velocity();
+    let vb = out.state.vehicle_velocity();
     assert!((r.velocity - vb).amax() <= 0.005 + 1e-9);
     assert!((r.sigma_position - Vector3::new(0.007, 0.008, 0.009)).amax() <= 0.005 + 1e-9);
     assert!((r.sigma_velocity - Vector3::new(0.004, 0.005, 0.006)).amax() <= 0.0005 + 1e-9);
@@ -571,6 +578,17 @@ fn nav_output_round_trips_within_quantisation() {
     let slip = r.slip_deg.expect("moving: valid");
     assert!((slip - vb.y.atan2(vb.x).to_degrees()).abs() <= 0.005 + 1e-9);
     assert!((r.sigma_heading_deg - 0.003f64.to_degrees()).abs() <= 0.005 + 1e-9);
+    // The mounting, and everything above in the vehicle frame through it.
+    assert!(r.mount_estimated);
+    for (got, want) in r.mount_rpy_deg.iter().zip([0.03f64, -0.04, 0.05]) {
+        assert!(
+            (got - want.to_degrees()).abs() <= 0.0125 + 1e-9,
+            "{got} vs {want}"
+        );
+    }
+    assert!((r.sigma_mount_tilt_deg - 0.016f64.hypot(0.017).to_degrees()).abs() <= 0.05 + 1e-9);
+    assert!((r.sigma_mount_yaw_deg - 0.018f64.to_degrees()).abs() <= 0.05 + 1e-9);
+    assert!((vb - Vector3::new(12.0, 0.4, -0.05)).amax() < 1e-9);
     assert_eq!(r.flags, out.flags);
     for (a, b) in r.scores.iter().zip(out.scores.0) {
         assert!((a - b).abs() <= 0.5 / 255.0 + 1e-6, "{a} vs {b}");
@@ -591,6 +609,7 @@ fn attitude_follows_the_oxts_convention() {
     let mut out = nav_output(Status::Running);
     for (yaw_deg, heading) in [(0.0, 90.0), (90.0, 0.0), (180.0, 270.0), (-90.0, 180.0)] {
         out.state.chi.rot = Rotation3::from_euler_angles(0.0, 0.0, f64::to_radians(yaw_deg));
+        out.state.mount = Rotation3::identity();
         let (r, _) = encode_decode(&out, "lstm");
         assert!(
             (r.heading_deg - heading).abs() < 0.006,
@@ -600,6 +619,7 @@ fn attitude_follows_the_oxts_convention() {
     }
     // Nose up in FLU is a negative rotation about y (left).
     out.state.chi.rot = Rotation3::from_euler_angles(0.1, -0.2, 0.0);
+    out.state.mount = Rotation3::identity();
     let (r, _) = encode_decode(&out, "lstm");
     assert!((r.pitch_deg - 0.2f64.to_degrees()).abs() < 0.006);
     assert!(
@@ -611,7 +631,7 @@ fn attitude_follows_the_oxts_convention() {
 #[test]
 fn initialising_sends_not_available_markers() {
     let mut out = nav_output(Status::Initialising);
-    out.sigma = Vector15::from_element(f64::INFINITY);
+    out.sigma = Vector18::from_element(f64::INFINITY);
     let (r, frames) = encode_decode(&out, "something-new");
     assert!(!r.running);
     assert_eq!(r.detector, DETECTOR_OTHER);
@@ -628,6 +648,7 @@ fn values_saturate_and_nan_becomes_the_marker() {
     let mut out = nav_output(Status::Running);
     out.state.chi.p = Vector3::new(1e12, -1e12, f64::NAN);
     out.state.chi.rot = Rotation3::identity();
+    out.state.mount = Rotation3::identity();
     out.state.chi.v = Vector3::new(1000.0, 0.3, 0.0);
     out.scores = Scores([f32::NAN, 0.0, 2.0, -1.0]);
     let (r, _) = encode_decode(&out, "oracle");
@@ -665,7 +686,7 @@ fn the_consumer_detects_corrupt_stale_and_lost_frames() {
     push_all(&mut dec, &first);
     // The same cycle again: stale.
     push_all(&mut dec, &first);
-    assert_eq!(dec.counters().stale, 10);
+    assert_eq!(dec.counters().stale, NAV_FRAMES as u64);
     // A flipped bit: CRC error, the cycle does not complete.
     let mut second = enc.encode(&out, &c, "lstm");
     second[4].data[3] ^= 0x10;
@@ -679,7 +700,11 @@ fn the_consumer_detects_corrupt_stale_and_lost_frames() {
     // Skip one cycle entirely, then the alive counter jumps by 2.
     let _lost = enc.encode(&out, &c, "lstm");
     push_all(&mut dec, &enc.encode(&out, &c, "lstm"));
-    assert!(dec.counters().lost >= 10, "{:?}", dec.counters());
+    assert!(
+        dec.counters().lost >= NAV_FRAMES as u64,
+        "{:?}",
+        dec.counters()
+    );
     assert_eq!(dec.counters().records, 2);
     assert_eq!(dec.counters().incomplete, 2);
     // Alive counters wrap at 16.
@@ -719,13 +744,14 @@ proptest! {
         out.state.chi.p = Vector3::from(p);
         out.state.chi.v = Vector3::from(v);
         out.state.chi.rot = Rotation3::from_euler_angles(rpy.0, rpy.1, rpy.2);
+        out.state.mount = Rotation3::identity();
         let (r, _) = encode_decode(&out, "amvd");
         prop_assert!((r.position - out.state.chi.p).amax() <= 0.0005 + 1e-6);
-        prop_assert!((r.velocity - out.state.body_velocity()).amax() <= 0.005 + 1e-9);
+        prop_assert!((r.velocity - out.state.vehicle_velocity()).amax() <= 0.005 + 1e-9);
         let back = Rotation3::from_euler_angles(
             r.roll_pitch_yaw().0, r.roll_pitch_yaw().1, r.roll_pitch_yaw().2);
         // Each angle is within 0.005°; near ±90° pitch roll and yaw errors add up.
-        prop_assert!(back.angle_to(&out.state.chi.rot) < 0.016f64.to_radians());
+        prop_assert!(back.angle_to(&out.state.vehicle_attitude()) < 0.016f64.to_radians());
     }
 
     /// The harness of the `frames` fuzz target, as a property test: arbitrary frames never

@@ -295,7 +295,7 @@ fn wrong_dlc_is_a_typed_error_naming_frame_database_and_message() {
 fn rinsw_dbc_is_complete_and_documented() {
     let db = Database::rinsw().expect("built-in DBC");
     assert!(db.warnings.is_empty(), "{:?}", db.warnings);
-    assert_eq!(db.messages.len(), 13);
+    assert_eq!(db.messages.len(), 14);
     for m in &db.messages {
         assert!(!m.extended && m.id <= 0x7FF);
         assert_eq!(m.size, 8, "{}", m.name);

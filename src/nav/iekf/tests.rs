@@ -13,6 +13,7 @@ fn state() -> NavState {
         ),
         gyro_bias: Vector3::new(0.002, -0.001, 0.003),
         acc_bias: Vector3::new(0.05, -0.02, 0.03),
+        mount: So3::exp(&Vector3::new(0.02, -0.03, 0.05)),
     }
 }
 
@@ -23,36 +24,39 @@ fn input() -> ImuInput {
     }
 }
 
-fn random_spd(seed: u64) -> Cov15 {
+fn random_spd(seed: u64) -> Cov18 {
     // A deterministic, well-conditioned SPD matrix: L Lᵀ + I.
     let mut s = seed;
-    let l = Cov15::from_fn(|_, _| {
+    let l = Cov18::from_fn(|_, _| {
         s = s
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
         ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.2
     });
-    l * l.transpose() + Cov15::identity() * 1e-2
+    l * l.transpose() + Cov18::identity() * 1e-2
 }
 
-/// x = exp(ξ) x̂, b = b̂ + e_b.
-fn retract(x: &NavState, e: &Vector15) -> NavState {
+/// x = exp(ξ) x̂, b = b̂ + e_b, R_c = R̂_c exp(δφ_c).
+fn retract(x: &NavState, e: &Vector18) -> NavState {
     NavState {
         chi: x.chi.plus_left(&e.fixed_rows::<9>(0).into_owned()),
         gyro_bias: x.gyro_bias + e.fixed_rows::<3>(BG),
         acc_bias: x.acc_bias + e.fixed_rows::<3>(BA),
+        mount: x.mount * So3::exp(&e.fixed_rows::<3>(MOUNT).into_owned()),
     }
 }
 
-/// e such that x = exp(ξ) x̂, b = b̂ + e_b.
-fn error(x: &NavState, xhat: &NavState) -> Vector15 {
+/// e such that x = exp(ξ) x̂, b = b̂ + e_b, R_c = R̂_c exp(δφ_c).
+fn error(x: &NavState, xhat: &NavState) -> Vector18 {
     let xi = x.chi.compose(&xhat.chi.inverse()).log();
-    let mut e = Vector15::zeros();
+    let mut e = Vector18::zeros();
     e.fixed_rows_mut::<9>(0).copy_from(&xi);
     e.fixed_rows_mut::<3>(BG)
         .copy_from(&(x.gyro_bias - xhat.gyro_bias));
     e.fixed_rows_mut::<3>(BA)
         .copy_from(&(x.acc_bias - xhat.acc_bias));
+    e.fixed_rows_mut::<3>(MOUNT)
+        .copy_from(&So3::log(&(xhat.mount.inverse() * x.mount)));
     e
 }
 
@@ -66,13 +70,13 @@ fn f_matches_the_error_dynamics() {
     let dt = 1e-3;
     let xhat = state();
     for z in all_flag_sets() {
-        let filter = Iekf::new(xhat, Cov15::identity(), FilterConfig::default());
+        let filter = Iekf::new(xhat, Cov18::identity(), FilterConfig::default());
         let (f, _) = filter.jacobians(dt, z);
         let xhat_next = propagate_state(&xhat, &input(), dt, z);
         let h = 1e-6;
-        let mut numeric = Cov15::zeros();
+        let mut numeric = Cov18::zeros();
         for i in 0..DIM {
-            let mut de = Vector15::zeros();
+            let mut de = Vector18::zeros();
             de[i] = h;
             let plus = error(
                 &propagate_state(&retract(&xhat, &de), &input(), dt, z),
@@ -84,8 +88,8 @@ fn f_matches_the_error_dynamics() {
             );
             numeric.set_column(i, &((plus - minus) / (2.0 * h)));
         }
-        let a_numeric = (numeric - Cov15::identity()) / dt;
-        let a = (f - Cov15::identity()) / dt;
+        let a_numeric = (numeric - Cov18::identity()) / dt;
+        let a = (f - Cov18::identity()) / dt;
         // The difference is O(dt): terms like R J_r(ω dt) and the v dt² coupling.
         let err = (a_numeric - a).abs().max();
         assert!(
@@ -102,12 +106,12 @@ fn g_matches_the_noise_dynamics() {
     let dt = 1e-3;
     let xhat = state();
     for z in all_flag_sets() {
-        let filter = Iekf::new(xhat, Cov15::identity(), FilterConfig::default());
+        let filter = Iekf::new(xhat, Cov18::identity(), FilterConfig::default());
         let (_, g) = filter.jacobians(dt, z);
         let xhat_next = propagate_state(&xhat, &input(), dt, z);
         let h = 1e-6;
-        let mut numeric = SMatrix::<f64, DIM, 12>::zeros();
-        for i in 0..12 {
+        let mut numeric = SMatrix::<f64, DIM, NOISE>::zeros();
+        for i in 0..NOISE {
             let respond = |w: f64| {
                 let mut u = input();
                 let mut x = xhat;
@@ -117,10 +121,13 @@ fn g_matches_the_noise_dynamics() {
                     _ => {}
                 }
                 let mut next = propagate_state(&x, &u, dt, z);
-                // The bias walks are additive per step, scaled by dt in G.
+                // The bias and mounting walks are additive per step, scaled by dt in G.
+                let mut step = Vector3::zeros();
+                step[i % 3] = w * dt;
                 match i / 3 {
-                    2 => next.gyro_bias[i % 3] += w * dt,
-                    3 => next.acc_bias[i % 3] += w * dt,
+                    2 => next.gyro_bias += step,
+                    3 => next.acc_bias += step,
+                    4 => next.mount *= So3::exp(&step),
                     _ => {}
                 }
                 x = next;
@@ -128,7 +135,7 @@ fn g_matches_the_noise_dynamics() {
             };
             numeric.set_column(i, &((respond(h) - respond(-h)) / (2.0 * h)));
         }
-        let q = SMatrix::<f64, 12, 12>::identity();
+        let q = SMatrix::<f64, NOISE, NOISE>::identity();
         let lhs = numeric * q * numeric.transpose();
         let rhs = g * q * g.transpose();
         // Equal up to the O(dt) relative terms of the discretisation.
@@ -158,7 +165,7 @@ fn numeric_h<const M: usize>(
     let h = 1e-6;
     let mut j = SMatrix::<f64, M, DIM>::zeros();
     for i in 0..DIM {
-        let mut de = Vector15::zeros();
+        let mut de = Vector18::zeros();
         de[i] = h;
         j.set_column(
             i,
@@ -171,7 +178,7 @@ fn numeric_h<const M: usize>(
 #[test]
 fn h_matches_the_measurement_functions() {
     let xhat = state();
-    let filter = Iekf::new(xhat, Cov15::identity(), FilterConfig::default());
+    let filter = Iekf::new(xhat, Cov18::identity(), FilterConfig::default());
     let mut h = SMatrix::<f64, 9, DIM>::zeros();
     let mut r = SVector::<f64, 9>::zeros();
     let mut n = SVector::<f64, 9>::zeros();
@@ -218,12 +225,9 @@ fn h_matches_the_measurement_functions() {
         filter.stack_measurements(&input(), z, &mut h, &mut r, &mut n),
         2
     );
+    // In the vehicle frame, through the mounting (state() is mounted a few degrees off).
     let numeric_lat_up = numeric_h(
-        |x| {
-            (x.chi.rot.inverse() * x.chi.v)
-                .fixed_rows::<2>(1)
-                .into_owned()
-        },
+        |x| x.vehicle_velocity().fixed_rows::<2>(1).into_owned(),
         &xhat,
     );
     assert_relative_eq!(
@@ -301,7 +305,7 @@ fn zupt_drives_velocity_to_zero_and_estimates_gyro_bias() {
     );
     x.gyro_bias = Vector3::zeros();
     x.acc_bias = Vector3::zeros();
-    let mut p = Cov15::identity() * 1e-4;
+    let mut p = Cov18::identity() * 1e-4;
     p.fixed_view_mut::<3, 3>(VEL, VEL).fill_diagonal(1.0);
     p.fixed_view_mut::<3, 3>(BG, BG).fill_diagonal(1e-4);
     let mut filter = Iekf::new(x, p, FilterConfig::default());

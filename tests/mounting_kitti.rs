@@ -1,0 +1,99 @@
+//! The mounting self-calibration on real drives (#14): KITTI drives with the IMU samples turned
+//! as an IMU mounted a few degrees off would record them (the truth unchanged), through the
+//! default detector, as a user's car would run.
+//!
+//! KITTI's truth is the OXTS's own frame, and the OXTS does not sit exactly square to the
+//! direction the car moves in (0.3–0.7° nose-up on these drives): the filter finds that offset
+//! on the unturned drive too. What a turned IMU must add is the applied rotation, so the
+//! estimates are compared relative to the unturned drive's.
+
+mod shared_data;
+
+use nalgebra::Rotation3;
+use rinsw::dataset;
+use rinsw::pipeline::{PipelineConfig, Status};
+use rinsw::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method};
+
+/// Tolerances of the issue: roll and pitch 0.5°, yaw 1°.
+const TOL_DEG: [f64; 3] = [0.5, 0.5, 1.0];
+
+fn rot(rpy_deg: [f64; 3]) -> Rotation3<f64> {
+    let [r, p, y] = rpy_deg.map(f64::to_radians);
+    Rotation3::from_euler_angles(r, p, y)
+}
+
+/// The final mounting estimate (roll, pitch, yaw in degrees) and the largest heading error of
+/// the reported (vehicle-frame) attitude against the truth, degrees.
+fn run(drive: &std::path::Path, turned: [f64; 3], start: [f64; 3]) -> ([f64; 3], f64) {
+    let mut seq = dataset::load(drive).expect("drive");
+    seq.mount_imu(&rot(turned));
+    let mut cfg = PipelineConfig::default();
+    cfg.filter.mounting.rpy_deg = start;
+    let r = replay::run(
+        &seq,
+        Method::RinsW,
+        &DetectorSpec::new(DetectorKind::Lstm),
+        InitChoice::Auto,
+        &cfg,
+        &mut |_, _| {},
+    )
+    .expect("run");
+    let last = r
+        .outputs
+        .iter()
+        .rev()
+        .find(|o| o.status == Status::Running)
+        .expect("ran");
+    let (mr, mp, my) = last.state.mount.euler_angles();
+    // The heading of what the gateway reports, against the truth, sampled along the drive.
+    let mut worst: f64 = 0.0;
+    for o in r.outputs.iter().step_by(100) {
+        let Some(g) = seq.gt.iter().find(|g| (g.t - o.t).abs() < 0.006) else {
+            continue;
+        };
+        let Some(q) = g.q else { continue };
+        let (_, _, yaw) = o.state.vehicle_attitude().euler_angles();
+        let (_, _, gyaw) = q.euler_angles();
+        let d = yaw - gyaw;
+        worst = worst.max(d.sin().atan2(d.cos()).abs().to_degrees());
+    }
+    ([mr, mp, my].map(f64::to_degrees), worst)
+}
+
+#[test]
+fn a_turned_imu_is_found_to_within_half_a_degree_in_roll_and_pitch_and_one_in_yaw() {
+    // Two drives of 2 and 3 minutes.
+    let Some(root) = shared_data::dir("kitti", "2011_09_30_drive_0033/imu.csv") else {
+        return;
+    };
+    for name in ["2011_09_30_drive_0033", "2011_09_30_drive_0034"] {
+        let drive = root.join(name);
+        let (square, square_heading) = run(&drive, [0.0; 3], [0.0; 3]);
+        println!("{name}: unturned, the OXTS against the direction of travel: {square:.2?}°");
+        for (turned, start) in [
+            ([2.0, -3.0, 4.0], [0.0; 3]),
+            ([-4.0, 2.0, -5.0], [0.0; 3]),
+            // A configured mounting 3° wrong on every axis.
+            ([2.0, -3.0, 4.0], [5.0, -6.0, 7.0]),
+        ] {
+            let (m, heading) = run(&drive, turned, start);
+            let found: Vec<f64> = (0..3).map(|i| m[i] - square[i]).collect();
+            println!(
+                "{name}: turned {turned:?}, start {start:?}: found {found:.2?}, \
+                 worst heading error {heading:.2}° (unturned {square_heading:.2}°)"
+            );
+            for i in 0..3 {
+                assert!(
+                    (found[i] - turned[i]).abs() <= TOL_DEG[i],
+                    "{name} turned {turned:?} from {start:?}: axis {i} found {:.2}°",
+                    found[i]
+                );
+            }
+            // What is reported is the vehicle's attitude, not the turned IMU's.
+            assert!(
+                heading < square_heading + 1.0,
+                "{name} turned {turned:?}: heading error {heading:.2}°"
+            );
+        }
+    }
+}
