@@ -5,7 +5,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
-use rinsw::nav::iekf::{Cov18, FilterConfig, Iekf, ImuInput, NavState};
+use rinsw::nav::iekf::{Cov, FilterConfig, Iekf, ImuInput, NavState};
 use rinsw::nav::imu::MotionFlags;
 use rinsw::nav::lie::{Se23, So3};
 use std::hint::black_box;
@@ -24,8 +24,9 @@ fn filter_with(cfg: FilterConfig) -> Iekf {
         gyro_bias: Vector3::new(1e-3, -2e-3, 5e-4),
         acc_bias: Vector3::new(0.02, -0.01, 0.03),
         mount: nalgebra::Rotation3::identity(),
+        slip: Default::default(),
     };
-    Iekf::new(x, Cov18::identity() * 1e-3, cfg)
+    Iekf::new(x, Cov::identity() * 1e-3, cfg)
 }
 
 fn bench(c: &mut Criterion) {

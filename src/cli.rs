@@ -4,6 +4,7 @@ use crate::dataset::{self, Sequence};
 use crate::detector::amvd::ClassicalConfig;
 use crate::detector::lstm::StreamWeights;
 use crate::detector::Thresholds;
+use crate::eval::slip::SlipScore;
 use crate::eval::{self, Metrics};
 use crate::nav::iekf::MOUNT;
 use crate::pipeline::{NavOutput, PipelineConfig, Status};
@@ -91,6 +92,10 @@ pub struct RunOptions {
     /// (default 5: the mounting is estimated).
     #[arg(long, value_parser = parse_prior_deg)]
     pub mounting_prior: Option<f64>,
+    /// Hold the slip model of y_lat at d = k = 0 (the paper's zero lateral velocity at the
+    /// IMU); with `--mounting-prior 0` the filter is the paper's.
+    #[arg(long)]
+    pub no_slip_model: bool,
 }
 
 impl RunOptions {
@@ -105,6 +110,7 @@ impl RunOptions {
             amvd_gamma: 1e-3,
             mounting: None,
             mounting_prior: None,
+            no_slip_model: false,
         }
     }
 
@@ -117,6 +123,14 @@ impl RunOptions {
         }
         if let Some(s) = self.mounting_prior {
             m.prior_deg = s;
+        }
+        if self.no_slip_model {
+            cfg.filter.slip = crate::nav::iekf::SlipConfig {
+                lever_m: 0.0,
+                compliance_deg_per_mps2: 0.0,
+                lever_prior_m: 0.0,
+                compliance_prior_deg_per_mps2: 0.0,
+            };
         }
         cfg
     }
@@ -270,13 +284,25 @@ pub struct TableRow {
     /// (Rz(yaw)·Ry(pitch)·Rx(roll)), and its 1-σ about the IMU's axes, degrees.
     pub mounting_rpy_deg: Option<[f64; 3]>,
     pub mounting_sigma_deg: Option<[f64; 3]>,
+    /// The slip angle against the truth's (speed > 5 m/s, |β| < 5°), where the truth has an
+    /// attitude.
+    pub slip: Option<SlipScore>,
     #[serde(skip)]
     pub metrics: Metrics,
 }
 
-fn row(name: &str, run: &Run, detector: DetectorKind, m: Metrics) -> TableRow {
+/// Where the slip angle is scored: faster than this (m/s), |β| below this (degrees).
+const SLIP_SCORED: (f64, f64) = (5.0, 5.0);
+
+fn row(seq: &Sequence, run: &Run, detector: DetectorKind, m: Metrics) -> TableRow {
+    let slip: Vec<(f64, f64, f64)> = run
+        .outputs
+        .iter()
+        .filter(|o| o.status == Status::Running)
+        .map(|o| (o.t, o.slip, o.sigma_slip))
+        .collect();
     TableRow {
-        name: name.to_string(),
+        name: seq.name.to_string(),
         method: run.method.label().to_string(),
         detector: format!("{detector:?}").to_lowercase(),
         init: run.init,
@@ -288,6 +314,9 @@ fn row(name: &str, run: &Run, detector: DetectorKind, m: Metrics) -> TableRow {
         t_rel_pct: m.t_rel_pct,
         mounting_rpy_deg: final_mounting(run).map(|m| m.0),
         mounting_sigma_deg: final_mounting(run).map(|m| m.1),
+        slip: (run.method == Method::RinsW)
+            .then(|| eval::slip::score(&slip, &seq.gt, SLIP_SCORED.0, SLIP_SCORED.1))
+            .flatten(),
         metrics: m,
     }
 }
@@ -371,7 +400,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         for run in &runs {
             let traj = run.trajectory();
             match (eval::evaluate(&traj, &seq.gt), run.never_initialised(&cfg)) {
-                (Some(m), _) => rows.push(row(&seq.name, run, a.run.detector, m)),
+                (Some(m), _) => rows.push(row(&seq, run, a.run.detector, m)),
                 (None, Some(why)) => eprintln!("{} {}: {why}", seq.name, run.method.label()),
                 (None, None) => eprintln!(
                     "{} {}: no ground truth overlaps the estimate, no metrics",
@@ -404,8 +433,57 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         );
     } else {
         print!("{}", format_table(&rows));
+        print!("{}", format_slip_table(&rows));
     }
     Ok(())
+}
+
+/// The slip feed against the truth, one line per drive that has it, and the mean.
+fn format_slip_table(rows: &[TableRow]) -> String {
+    let scored: Vec<(&str, SlipScore)> = rows
+        .iter()
+        .filter_map(|r| r.slip.map(|s| (r.name.as_str(), s)))
+        .collect();
+    if scored.is_empty() {
+        return String::new();
+    }
+    let mut out = format!(
+        "Slip angle against the truth's (speed > {} m/s, |beta| < {} deg): RMSE, always-0 RMSE, truth sd (deg), correlation, share outside 3 sigma, NEES\n",
+        SLIP_SCORED.0, SLIP_SCORED.1
+    );
+    let line = |name: &str, s: &SlipScore| {
+        format!(
+            "{name:<24} {:>7} {:>6.2} {:>6.2} {:>6.2} {:>6.2} {:>7.3} {:>6.2}\n",
+            s.n,
+            s.rmse_deg,
+            s.zero_rmse_deg,
+            s.truth_sd_deg,
+            s.correlation,
+            s.outside_3_sigma,
+            s.nees
+        )
+    };
+    for (name, s) in &scored {
+        out += &line(name, s);
+    }
+    let k = scored.len() as f64;
+    let mean = |f: fn(&SlipScore) -> f64| scored.iter().map(|(_, s)| f(s)).sum::<f64>() / k;
+    let m = SlipScore {
+        n: scored.iter().map(|(_, s)| s.n).sum(),
+        rmse_deg: mean(|s| s.rmse_deg),
+        zero_rmse_deg: mean(|s| s.zero_rmse_deg),
+        truth_sd_deg: mean(|s| s.truth_sd_deg),
+        correlation: mean(|s| s.correlation),
+        outside_3_sigma: mean(|s| s.outside_3_sigma),
+        nees: mean(|s| s.nees),
+    };
+    let beaten = scored
+        .iter()
+        .filter(|(_, s)| s.rmse_deg < s.zero_rmse_deg)
+        .count();
+    out += &line(&format!("mean of {}", scored.len()), &m);
+    out += &format!("below always-0 on {beaten} of {} drives\n", scored.len());
+    out
 }
 
 fn report_rejections(seq: &Sequence) {
@@ -545,7 +623,7 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
         eval::tum::write(&out.join(format!("{tag}.tum")), &traj)?;
         write_samples_csv(&out.join(format!("{tag}_samples.csv")), &run.outputs)?;
         if let Some(m) = eval::evaluate(&traj, &seq.gt) {
-            rows.push(row(&seq.name, run, a.run.detector, m));
+            rows.push(row(&seq, run, a.run.detector, m));
         }
         for (i, r) in run.rejected.iter().take(5) {
             eprintln!("{}: sample {i}: {r}", seq.name);
@@ -584,6 +662,7 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
         println!("{}: no ground truth, no metrics", seq.name);
     } else {
         print!("{}", format_table(&rows));
+        print!("{}", format_slip_table(&rows));
     }
     let rinsw = runs.last().map(|r| r.counters).unwrap_or_default();
     println!(
@@ -607,7 +686,8 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
 
 /// Per-sample CSV, in the vehicle frame: position, world velocity, vehicle-frame velocity,
 /// the vehicle's attitude (rad), biases, 1-σ, flags, scores, and the IMU's mounting (vehicle ←
-/// IMU, degrees) with its 1-σ (degrees, about the IMU's axes).
+/// IMU, degrees) with its 1-σ (degrees, about the IMU's axes), the slip angle at the IMU
+/// with its 1-σ (degrees; NaN below 0.5 m/s) and the slip model's d and k.
 fn write_samples_csv(path: &Path, outputs: &[NavOutput]) -> Result<()> {
     let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut w = std::io::BufWriter::new(f);
@@ -616,7 +696,8 @@ fn write_samples_csv(path: &Path, outputs: &[NavOutput]) -> Result<()> {
         "t,status,px,py,pz,vx,vy,vz,v_fwd,v_lat,v_up,roll,pitch,yaw,bgx,bgy,bgz,bax,bay,baz,\
          sigma_rot_x,sigma_rot_y,sigma_rot_z,sigma_vx,sigma_vy,sigma_vz,sigma_px,sigma_py,sigma_pz,\
          z_vel,z_ang,z_lat,z_up,s_vel,s_ang,s_lat,s_up,gap,\
-         mount_roll_deg,mount_pitch_deg,mount_yaw_deg,sigma_mount_x_deg,sigma_mount_y_deg,sigma_mount_z_deg"
+         mount_roll_deg,mount_pitch_deg,mount_yaw_deg,sigma_mount_x_deg,sigma_mount_y_deg,sigma_mount_z_deg,\
+         slip_deg,sigma_slip_deg,slip_lever_m,slip_compliance_deg_per_mps2"
     )?;
     for o in outputs {
         let x = &o.state;
@@ -653,9 +734,17 @@ fn write_samples_csv(path: &Path, outputs: &[NavOutput]) -> Result<()> {
         for v in [mr, mp, my] {
             let _ = write!(line, ",{:.4}", v.to_degrees());
         }
-        for v in o.sigma.iter().skip(MOUNT) {
+        for v in o.sigma.fixed_rows::<3>(MOUNT).iter() {
             let _ = write!(line, ",{:.4}", v.to_degrees());
         }
+        let _ = write!(
+            line,
+            ",{:.4},{:.4},{:.4},{:.4}",
+            o.slip.to_degrees(),
+            o.sigma_slip.to_degrees(),
+            x.slip.lever,
+            x.slip.compliance.to_degrees()
+        );
         writeln!(w, "{line}")?;
     }
     w.flush()?;
@@ -733,14 +822,8 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
         sigma_gyro_bias_unknown: 5e-3,
         ..cfg.pipeline.init
     };
-    let (x0, p0) = crate::nav::init::given_state(
-        t0.rot,
-        t0.v,
-        t0.p,
-        &init,
-        &cfg.pipeline.filter.mounting,
-        None,
-    );
+    let (x0, p0) =
+        crate::nav::init::given_state(t0.rot, t0.v, t0.p, &init, &cfg.pipeline.filter, None);
     state::save_atomic(
         &cfg.daemon.state_file,
         &state::State::new(&x0, &p0, t0.t, state::unix_ms_now()),

@@ -14,12 +14,16 @@
 //!   initialising, keeping the last position and heading as the pose to restart from.
 
 use crate::detector::{Detector, Scores, Thresholds};
-use crate::nav::iekf::{Cov18, FilterConfig, Iekf, ImuInput, NavState, Vector18};
+use crate::nav::iekf::{Cov, ErrVec, FilterConfig, Iekf, ImuInput, NavState};
 use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::nav::init::{Alignment, InitConfig};
 use crate::nav::still::{RestSignature, StillWindow, StopFinder};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
+
+/// Below this speed the slip angle is not computed, m/s (the gateway's validity threshold,
+/// `can_output.slip_min_speed`, is higher).
+pub const MIN_SLIP_SPEED: f64 = 0.5;
 
 /// Input validation and time handling.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -92,13 +96,13 @@ pub enum InitMode {
     /// (paper Sec. IV-C-4; [`crate::nav::still`]).
     Stop(InitPose),
     /// Start at the first sample from a given state and covariance.
-    Given(Box<(NavState, Cov18)>),
+    Given(Box<(NavState, Cov)>),
     /// Resume from a state saved at sample time `t` (the daemon's warm start). When the first
     /// sample follows it on the same clock by at most `limits.max_gap_s`, the state is first
     /// propagated over that interval (as over a gap, with that sample's input): the IMU kept
     /// running while the daemon restarted. Otherwise (the IMU restarted its clock, or a long
     /// outage) it starts from the saved state as it is.
-    Resume(Box<(NavState, Cov18)>, f64),
+    Resume(Box<(NavState, Cov)>, f64),
 }
 
 /// Pipeline status on each output.
@@ -142,12 +146,16 @@ pub struct NavOutput {
     /// Valid when `status == Running`.
     pub state: NavState,
     /// 1-σ of the 18 error-state components (ξ_R, ξ_v, ξ_p, e_bω, e_ba, δφ_c).
-    pub sigma: Vector18,
+    pub sigma: ErrVec,
     /// 1-σ of the vehicle's attitude about the world axes (east, north, up): the IMU's
     /// attitude error and the mounting's together.
     pub sigma_attitude: Vector3<f64>,
     /// The filter estimates the mounting (else it is held at its configured value).
     pub mount_estimated: bool,
+    /// The slip angle β at the IMU, atan2(v_lat, v_fwd) in the vehicle frame, rad, and its
+    /// 1-σ (NaN below 0.5 m/s or while initialising: the angle of nothing).
+    pub slip: f64,
+    pub sigma_slip: f64,
     pub scores: Scores,
     pub flags: MotionFlags,
     /// The interval before this sample was a gap.
@@ -323,18 +331,23 @@ impl Pipeline {
         self.prev = Some(*s);
 
         Ok(match &self.filter {
-            Some(f) => NavOutput {
-                t: s.t,
-                status: Status::Running,
-                state: f.x,
-                sigma: f.sigma(),
-                sigma_attitude: f.vehicle_attitude_sigma(),
-                mount_estimated: self.cfg.filter.mounting.estimated(),
-                scores,
-                flags,
-                gap,
-                update_rows: update_rows as u8,
-            },
+            Some(f) => {
+                let slip = f.slip_angle(MIN_SLIP_SPEED);
+                NavOutput {
+                    t: s.t,
+                    status: Status::Running,
+                    state: f.x,
+                    sigma: f.sigma(),
+                    sigma_attitude: f.vehicle_attitude_sigma(),
+                    mount_estimated: self.cfg.filter.mounting.estimated(),
+                    slip: slip.0,
+                    sigma_slip: slip.1,
+                    scores,
+                    flags,
+                    gap,
+                    update_rows: update_rows as u8,
+                }
+            }
             None => NavOutput {
                 t: s.t,
                 status: Status::Initialising,
@@ -343,10 +356,13 @@ impl Pipeline {
                     gyro_bias: Vector3::zeros(),
                     acc_bias: Vector3::zeros(),
                     mount: self.cfg.filter.mounting.rotation(),
+                    slip: self.cfg.filter.slip.start(),
                 },
-                sigma: Vector18::from_element(f64::INFINITY),
+                sigma: ErrVec::from_element(f64::INFINITY),
                 sigma_attitude: Vector3::from_element(f64::INFINITY),
                 mount_estimated: self.cfg.filter.mounting.estimated(),
+                slip: f64::NAN,
+                sigma_slip: f64::NAN,
                 scores,
                 flags,
                 gap,
@@ -425,8 +441,7 @@ impl Pipeline {
                 if let Some(w) = still {
                     let al = Alignment::from(w);
                     let (yaw, position) = pose.at(al.t_end);
-                    let (x, p) =
-                        al.initial_state(yaw, position, &self.cfg.init, &self.cfg.filter.mounting);
+                    let (x, p) = al.initial_state(yaw, position, &self.cfg.init, &self.cfg.filter);
                     self.filter = Some(Iekf::new(x, p, self.cfg.filter));
                     self.alignment = Some(al);
                 }
@@ -500,9 +515,10 @@ mod tests {
             gyro_bias: Vector3::new(1e-4, 0.0, 0.0),
             acc_bias: Vector3::zeros(),
             mount: nalgebra::Rotation3::identity(),
+            slip: Default::default(),
         };
         x.chi.v = Vector3::new(10.0, 0.0, 0.0);
-        let p0 = Cov18::identity() * 1e-4;
+        let p0 = Cov::identity() * 1e-4;
         let cruise = |t: f64| ImuSample::new(t, Vector3::new(1e-4, 0.0, 0.0), -GRAVITY);
         let resumed = |first: f64| {
             let init = InitMode::Resume(Box::new((x, p0)), 100.0);
@@ -541,8 +557,9 @@ mod tests {
             gyro_bias: Vector3::zeros(),
             acc_bias: Vector3::zeros(),
             mount,
+            slip: Default::default(),
         };
-        let mut p0 = Cov18::identity() * 1e-6;
+        let mut p0 = Cov::identity() * 1e-6;
         p0.fixed_view_mut::<3, 3>(crate::nav::iekf::MOUNT, crate::nav::iekf::MOUNT)
             .fill_diagonal(1e-4);
         let init = InitMode::Resume(Box::new((x, p0)), 50.0);

@@ -344,7 +344,7 @@ pub fn run(
                 v,
                 g.p,
                 &cfg.init,
-                &cfg.filter.mounting,
+                &cfg.filter,
                 level.as_ref(),
             )))
         }

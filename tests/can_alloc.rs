@@ -8,7 +8,7 @@ use rinsw::can::codec::{
 };
 use rinsw::can::dbc::Database;
 use rinsw::detector::Scores;
-use rinsw::nav::iekf::{NavState, Vector18};
+use rinsw::nav::iekf::{ErrVec, NavState};
 use rinsw::nav::imu::{ImuSample, MotionFlags};
 use rinsw::nav::lie::Se23;
 use rinsw::pipeline::{Counters, NavOutput, Status};
@@ -34,10 +34,13 @@ fn codecs_do_not_allocate_per_frame() {
             gyro_bias: Vector3::zeros(),
             acc_bias: Vector3::zeros(),
             mount: nalgebra::Rotation3::identity(),
+            slip: Default::default(),
         },
-        sigma: Vector18::from_element(0.1),
+        sigma: ErrVec::from_element(0.1),
         sigma_attitude: Vector3::from_element(0.1),
         mount_estimated: true,
+        slip: 0.01,
+        sigma_slip: 0.01,
         scores: Scores([0.5; 4]),
         flags: MotionFlags::NONE,
         gap: false,

@@ -8,8 +8,8 @@ use nalgebra::{SVector, Vector3};
 use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use rinsw::nav::iekf::{
-    Cov18, FilterConfig, Iekf, ImuInput, MeasurementNoise, MountingConfig, NavState, ProcessNoise,
-    BA, BG, DIM, MOUNT,
+    Cov, FilterConfig, Iekf, ImuInput, MeasurementNoise, MountingConfig, NavState, ProcessNoise,
+    SlipConfig, SlipModel, BA, BG, COMPLIANCE, DIM, LEVER, MOUNT,
 };
 use rinsw::nav::imu::MotionFlags;
 use rinsw::nav::lie::{Se23, So3, Tangent9};
@@ -21,6 +21,7 @@ fn truth_state(s: &TruthState) -> NavState {
         gyro_bias: s.gyro_bias,
         acc_bias: s.acc_bias,
         mount: nalgebra::Rotation3::identity(),
+        slip: Default::default(),
     }
 }
 
@@ -81,7 +82,7 @@ fn perfect_imu_reproduces_the_truth_over_ten_minutes() {
     );
     let filter = Iekf::new(
         truth_state(&drive.truth[0]),
-        Cov18::identity() * 1e-6,
+        Cov::identity() * 1e-6,
         FilterConfig::default(),
     );
     let mut worst: f64 = 0.0;
@@ -95,7 +96,7 @@ fn perfect_imu_reproduces_the_truth_over_ten_minutes() {
     assert!(worst < 1e-6, "position error {worst} m");
 }
 
-fn nees(x: &NavState, truth: &NavState, p: &Cov18) -> f64 {
+fn nees(x: &NavState, truth: &NavState, p: &Cov) -> f64 {
     let xi: Tangent9 = truth.chi.compose(&x.chi.inverse()).log();
     let mut e = SVector::<f64, DIM>::zeros();
     e.fixed_rows_mut::<9>(0).copy_from(&xi);
@@ -105,6 +106,8 @@ fn nees(x: &NavState, truth: &NavState, p: &Cov18) -> f64 {
         .copy_from(&(truth.acc_bias - x.acc_bias));
     e.fixed_rows_mut::<3>(MOUNT)
         .copy_from(&So3::log(&(x.mount.inverse() * truth.mount)));
+    e[LEVER] = truth.slip.lever - x.slip.lever;
+    e[COMPLIANCE] = truth.slip.compliance - x.slip.compliance;
     let chol = p.cholesky().expect("P positive definite");
     e.dot(&chol.solve(&e))
 }
@@ -129,13 +132,15 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
             ..MeasurementNoise::default()
         },
         mounting: MountingConfig::default(),
+        slip: SlipConfig::default(),
     };
-    // The last three: the mounting's error (no lat/up update here, so it keeps its prior).
+    // The last five: the mounting's error and the slip model's (no lat/up update here, so
+    // they keep their prior).
     let p0_diag = [
         1e-4, 1e-4, 4e-4, 1e-2, 1e-2, 1e-2, 1e-2, 1e-2, 1e-2, 1e-6, 1e-6, 1e-6, 1e-4, 1e-4, 1e-4,
-        1e-3, 1e-3, 1e-3,
+        1e-3, 1e-3, 1e-3, 0.25, 1e-5,
     ];
-    let p0 = Cov18::from_diagonal(&SVector::<f64, DIM>::from_column_slice(&p0_diag));
+    let p0 = Cov::from_diagonal(&SVector::<f64, DIM>::from_column_slice(&p0_diag));
     let l0 = p0.cholesky().expect("P0").l();
 
     let runs = 25;
@@ -167,6 +172,11 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
             acc_bias: Vector3::zeros(),
             // The true mounting is square: R_c = I = R̂_c exp(δφ_c).
             mount: So3::exp(&-e0.fixed_rows::<3>(MOUNT).into_owned()),
+            // The true slip model is d = k = 0.
+            slip: SlipModel {
+                lever: -e0[LEVER],
+                compliance: -e0[COMPLIANCE],
+            },
         };
         let filter = Iekf::new(x0, p0, cfg);
         run(&drive, &drive.imu, filter, |n, f| {
@@ -175,7 +185,7 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
             }
         });
     }
-    // runs · mean NEES ~ χ²(18 · runs): 95 % band by the Wilson–Hilferty approximation.
+    // runs · mean NEES ~ χ²(20 · runs): 95 % band by the Wilson–Hilferty approximation.
     let dof = (DIM * runs as usize) as f64;
     let chi2 = |z: f64| dof * (1.0 - 2.0 / (9.0 * dof) + z * (2.0 / (9.0 * dof)).sqrt()).powi(3);
     let (lo, hi) = (chi2(-1.96) / runs as f64, chi2(1.96) / runs as f64);

@@ -97,3 +97,59 @@ fn a_turned_imu_is_found_to_within_half_a_degree_in_roll_and_pitch_and_one_in_ya
         }
     }
 }
+
+/// The slip angle the gateway reports (at the IMU, in the vehicle frame) against the truth's,
+/// where the car is faster than 5 m/s and the truth's |β| is below 5°.
+#[test]
+fn the_slip_feed_follows_the_truth_and_beats_always_zero() {
+    let Some(root) = shared_data::dir("kitti", "2011_10_03_drive_0042/imu.csv") else {
+        return;
+    };
+    let mut all = Vec::new();
+    for name in [
+        "2011_10_03_drive_0042",
+        "2011_09_30_drive_0033",
+        "2011_09_30_drive_0034",
+    ] {
+        let seq = dataset::load(&root.join(name)).expect("drive");
+        let r = replay::run(
+            &seq,
+            Method::RinsW,
+            &DetectorSpec::new(DetectorKind::Lstm),
+            InitChoice::Auto,
+            &PipelineConfig::default(),
+            &mut |_, _| {},
+        )
+        .expect("run");
+        let est: Vec<(f64, f64, f64)> = r
+            .outputs
+            .iter()
+            .filter(|o| o.status == Status::Running)
+            .map(|o| (o.t, o.slip, o.sigma_slip))
+            .collect();
+        let s = rinsw::eval::slip::score(&est, &seq.gt, 5.0, 5.0).expect("scored");
+        println!("{name}: {s:?}");
+        // The truth has 0.8–1.0° of slip here; the paper's filter reports noise (RMSE 0.9–1.0°,
+        // correlation −0.1–0.5).
+        assert!(s.n > 5000, "{name}: {} samples", s.n);
+        assert!(
+            s.rmse_deg < 0.8 * s.zero_rmse_deg,
+            "{name}: RMSE {:.2}° against always-0 {:.2}°",
+            s.rmse_deg,
+            s.zero_rmse_deg
+        );
+        assert!(
+            s.correlation > 0.75,
+            "{name}: correlation {:.2}",
+            s.correlation
+        );
+        assert!(
+            s.outside_3_sigma <= 0.01,
+            "{name}: {:.3} outside 3σ",
+            s.outside_3_sigma
+        );
+        all.push(s.rmse_deg);
+    }
+    let mean = all.iter().sum::<f64>() / all.len() as f64;
+    assert!(mean < 0.7, "mean RMSE {mean:.2}°");
+}

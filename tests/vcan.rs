@@ -741,7 +741,7 @@ fn sigterm_then_restart_warm_starts_from_the_state_file() {
         listener,
         &second,
         InitMode::Resume(
-            Box::new(state.to_nav(&rinsw::nav::iekf::MountingConfig::default())),
+            Box::new(state.to_nav(&rinsw::nav::iekf::FilterConfig::default())),
             state.t,
         ),
     );

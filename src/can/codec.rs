@@ -975,6 +975,7 @@ struct NavLayout {
     slip: S,
     sigma_heading: S,
     sigma_tilt: S,
+    sigma_slip: S,
     flags: [S; 4],
     scores: [S; 4],
     scores_valid: S,
@@ -1045,6 +1046,7 @@ impl NavLayout {
             slip: s(7, "SlipAngle")?,
             sigma_heading: s(7, "SigmaHeading")?,
             sigma_tilt: s(7, "SigmaTilt")?,
+            sigma_slip: s(7, "SigmaSlip")?,
             flags: [
                 s(8, "ZeroVel")?,
                 s(8, "ZeroAng")?,
@@ -1203,13 +1205,17 @@ impl NavEncoder {
         put(&mut frames, &l.att_valid, ok as u8 as f64);
         // Slip angle and attitude sigmas.
         let speed = vb.x.hypot(vb.y);
-        let slip_ok = running && speed.is_finite() && speed > self.cfg.slip_min_speed;
+        let slip_ok =
+            running && speed.is_finite() && speed > self.cfg.slip_min_speed && out.slip.is_finite();
         if slip_ok {
-            nav(&mut frames, &l.slip, vb.y.atan2(vb.x).to_degrees());
+            nav(&mut frames, &l.slip, out.slip.to_degrees());
+            nav(&mut frames, &l.sigma_slip, out.sigma_slip.to_degrees());
         } else if running {
             put(&mut frames, &l.slip, 0.0);
+            nav(&mut frames, &l.sigma_slip, f64::NAN);
         } else {
             nav(&mut frames, &l.slip, f64::NAN);
+            nav(&mut frames, &l.sigma_slip, f64::NAN);
         }
         put(&mut frames, &l.slip_valid, slip_ok as u8 as f64);
         let sa = out.sigma_attitude;
@@ -1304,6 +1310,8 @@ pub struct NavRecord {
     pub slip_deg: Option<f64>,
     pub sigma_heading_deg: f64,
     pub sigma_tilt_deg: f64,
+    /// NaN when SlipValid = 0.
+    pub sigma_slip_deg: f64,
     pub flags: MotionFlags,
     /// NaN when ScoresValid = 0.
     pub scores: [f32; 4],
@@ -1352,6 +1360,7 @@ impl NavRecord {
             slip_deg: None,
             sigma_heading_deg: f64::NAN,
             sigma_tilt_deg: f64::NAN,
+            sigma_slip_deg: f64::NAN,
             flags: MotionFlags::NONE,
             scores: [f32::NAN; 4],
             rejected_nonfinite: 0,
@@ -1511,7 +1520,13 @@ impl NavDecoder {
                 r.roll_deg = v(&l.roll);
             }
             7 => {
-                r.slip_deg = (int(&l.slip_valid) != 0).then(|| val(&l.slip));
+                let slip_valid = int(&l.slip_valid) != 0;
+                r.slip_deg = slip_valid.then(|| val(&l.slip));
+                r.sigma_slip_deg = if slip_valid {
+                    val(&l.sigma_slip)
+                } else {
+                    f64::NAN
+                };
                 r.sigma_heading_deg = val(&l.sigma_heading);
                 r.sigma_tilt_deg = val(&l.sigma_tilt);
             }

@@ -87,7 +87,7 @@ pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
             );
             reference = s.rest_reference;
             (
-                InitMode::Resume(Box::new(s.to_nav(&cfg.pipeline.filter.mounting)), s.t),
+                InitMode::Resume(Box::new(s.to_nav(&cfg.pipeline.filter)), s.t),
                 true,
             )
         }

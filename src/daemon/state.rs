@@ -3,15 +3,16 @@
 //! the pose and the full error covariance.
 //!
 //! Format: pretty JSON with a `version` field ([`STATE_VERSION`]), under 16 KB. The
-//! covariance is stored whole (18×18 rows, error-state layout ξ_R, ξ_v, ξ_p, e_bω, e_ba, δφ_c
-//! of `nav::iekf`): the attitude–bias and attitude–position correlations are what keep a
+//! covariance is stored whole (20×20 rows, error-state layout ξ_R, ξ_v, ξ_p, e_bω, e_ba, δφ_c,
+//! e_d, e_k of `nav::iekf`): the attitude–bias and attitude–position correlations are what keep a
 //! warm-started filter consistent (a block-diagonal P would claim a heading better than the
-//! gyro bias allows), and 324 numbers every few seconds cost nothing. Version 2 added the
+//! gyro bias allows), and 400 numbers every few seconds cost nothing. Version 2 added the
 //! vehicle's at-rest reference ([`RestSignature`]: how this IMU reads at a stop), which the
-//! learned detector reads its inputs against; version 3 the IMU's mounting R_c and its three
-//! error states, so that a warm start keeps what the filter learned about how the IMU sits in
-//! the vehicle. Versions 1 and 2 (15×15, no mounting) are still read: the mounting then starts
-//! from the config's, with its prior σ ([`State::to_nav`]).
+//! learned detector reads its inputs against; version 3 the IMU's mounting R_c and the slip
+//! model's (d, k), with their five error states, so that a warm start keeps what the filter
+//! learned about how the IMU sits in the vehicle and how the vehicle slips. Versions 1 and 2
+//! (15×15, neither) are still read: both then start from the config's, with their prior σ
+//! ([`State::to_nav`]).
 //!
 //! Writes are atomic ([`save_atomic`]): temp file in the same directory, fsync, rename over
 //! the old file, fsync the directory. A crash at any point leaves the old file or the new
@@ -23,7 +24,7 @@
 //! save replaces the bad file. A non-finite state (a diverged filter) is never written, so
 //! the last good state survives.
 
-use crate::nav::iekf::{Cov18, MountingConfig, NavState, DIM, MOUNT};
+use crate::nav::iekf::{Cov, FilterConfig, NavState, SlipModel, DIM, LEVER, MOUNT};
 use crate::nav::lie::Se23;
 use crate::nav::still::RestSignature;
 use nalgebra::{Quaternion, Rotation3, UnitQuaternion, Vector3};
@@ -97,6 +98,9 @@ pub struct State {
     /// The IMU's mounting R_c, vehicle ← IMU (version 3).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mounting: Option<Quat>,
+    /// The slip model's d (m) and k (rad per m/s²) (version 3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slip: Option<[f64; 2]>,
     /// The vehicle's at-rest reference (version 2; absent when no stop was seen yet).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rest_reference: Option<RestSignature>,
@@ -126,7 +130,7 @@ pub enum StateError {
 
 impl State {
     /// The state to persist from the filter's x̂ and P at sample time `t`.
-    pub fn new(x: &NavState, p: &Cov18, t: f64, written_unix_ms: u64) -> Self {
+    pub fn new(x: &NavState, p: &Cov, t: f64, written_unix_ms: u64) -> Self {
         let arr = |v: &Vector3<f64>| [v.x, v.y, v.z];
         let covariance = (0..DIM)
             .map(|i| (0..DIM).map(|j| p[(i, j)]).collect())
@@ -137,6 +141,7 @@ impl State {
             t,
             attitude: Quat::from(&x.chi.rot),
             mounting: Some(Quat::from(&x.mount)),
+            slip: Some([x.slip.lever, x.slip.compliance]),
             velocity: arr(&x.chi.v),
             position: arr(&x.chi.p),
             gyro_bias: arr(&x.gyro_bias),
@@ -153,9 +158,11 @@ impl State {
     }
 
     /// x̂ and P back, ready for `pipeline::InitMode::Resume` (with [`State::t`]). The
-    /// quaternions are normalised. A file from before version 3 has no mounting: it starts
-    /// from `mounting`'s start value, uncorrelated with the rest, with its prior σ.
-    pub fn to_nav(&self, mounting: &MountingConfig) -> (NavState, Cov18) {
+    /// quaternions are normalised. A file from before version 3 has no mounting and no slip
+    /// model: they start from `filter`'s start values, uncorrelated with the rest, with their
+    /// prior σ.
+    pub fn to_nav(&self, filter: &FilterConfig) -> (NavState, Cov) {
+        let mounting = &filter.mounting;
         let vec = |v: &[f64; 3]| Vector3::new(v[0], v[1], v[2]);
         let x = NavState {
             chi: Se23::new(
@@ -168,9 +175,13 @@ impl State {
             mount: self
                 .mounting
                 .map_or_else(|| mounting.rotation(), |q| q.rotation()),
+            slip: self.slip.map_or_else(
+                || filter.slip.start(),
+                |[lever, compliance]| SlipModel { lever, compliance },
+            ),
         };
         let n = self.covariance.len().min(DIM);
-        let mut p = Cov18::zeros();
+        let mut p = Cov::zeros();
         for i in 0..n {
             for j in 0..n {
                 p[(i, j)] = self.covariance[i][j];
@@ -180,6 +191,11 @@ impl State {
             let s = mounting.prior_deg.to_radians();
             for i in MOUNT..MOUNT + 3 {
                 p[(i, i)] = s * s;
+            }
+        }
+        if self.slip.is_none() {
+            for (i, v) in filter.slip.prior_variances().into_iter().enumerate() {
+                p[(LEVER + i, LEVER + i)] = v;
             }
         }
         (x, p)
@@ -204,8 +220,11 @@ impl State {
                 self.version
             ));
         }
-        if self.version >= 3 && self.mounting.is_none() {
-            return Err("no 'mounting' (version 3 has the IMU's mounting)".into());
+        if self.version >= 3 && (self.mounting.is_none() || self.slip.is_none()) {
+            return Err(
+                "no 'mounting' or 'slip' (version 3 has the IMU's mounting and the slip model)"
+                    .into(),
+            );
         }
         let a = &self.attitude;
         let mut quats = vec![("attitude", a)];
@@ -213,6 +232,7 @@ impl State {
         let scalars = [self.t, a.w, a.x, a.y, a.z]
             .into_iter()
             .chain(self.mounting.iter().flat_map(|m| [m.w, m.x, m.y, m.z]))
+            .chain(self.slip.iter().flatten().copied())
             .chain(self.velocity)
             .chain(self.position)
             .chain(self.gyro_bias)
@@ -379,7 +399,7 @@ mod tests {
         }
     }
 
-    fn sample(seed: f64) -> (NavState, Cov18) {
+    fn sample(seed: f64) -> (NavState, Cov) {
         let x = NavState {
             chi: Se23::new(
                 Rotation3::from_euler_angles(0.01 * seed, -0.02, 2.5 + seed),
@@ -389,9 +409,10 @@ mod tests {
             gyro_bias: Vector3::new(1e-4, -2e-4, 3e-4 * seed),
             acc_bias: Vector3::new(0.01, -0.02, 0.03),
             mount: nalgebra::Rotation3::identity(),
+            slip: Default::default(),
         };
         // A full SPD matrix with correlations: L Lᵀ.
-        let l = Cov18::from_fn(|i, j| {
+        let l = Cov::from_fn(|i, j| {
             if j <= i {
                 0.01 * (1.0 + ((i * 7 + j * 3) as f64).sin()) + if i == j { 0.1 } else { 0.0 }
             } else {
@@ -411,7 +432,7 @@ mod tests {
         let back = load(&path).expect("load").expect("present");
         assert_eq!(back.version, STATE_VERSION);
         assert_eq!(back.written_unix_ms, 1_700_000_000_123);
-        let (x2, p2) = back.to_nav(&MountingConfig::default());
+        let (x2, p2) = back.to_nav(&FilterConfig::default());
         // JSON floats are written shortest-exact; reading them back may differ in the last ulp.
         assert!((x2.chi.rot.matrix() - x.chi.rot.matrix()).amax() < 1e-14);
         assert!((x2.chi.v - x.chi.v).amax() < 1e-12);
@@ -463,12 +484,13 @@ mod tests {
             .contains("rest_reference"));
     }
 
-    /// A file as versions 1 and 2 wrote it: 15×15, no mounting.
+    /// A file as versions 1 and 2 wrote it: 15×15, no mounting, no slip model.
     fn old_json(version: u32) -> String {
         let (x, p) = sample(1.0);
         let mut s = State::new(&x, &p, 1.0, 1);
         s.version = version;
         s.mounting = None;
+        s.slip = None;
         s.covariance.truncate(DIM_V2);
         for row in &mut s.covariance {
             row.truncate(DIM_V2);
@@ -477,37 +499,43 @@ mod tests {
     }
 
     #[test]
-    fn version_1_and_2_files_read_with_the_configured_mounting() {
-        let mounting = MountingConfig {
-            rpy_deg: [1.0, -2.0, 3.0],
-            prior_deg: 4.0,
-            ..MountingConfig::default()
-        };
+    fn version_1_and_2_files_read_with_the_configured_mounting_and_slip_model() {
+        let mut filter = FilterConfig::default();
+        filter.mounting.rpy_deg = [1.0, -2.0, 3.0];
+        filter.mounting.prior_deg = 4.0;
+        filter.slip.lever_m = 1.2;
+        filter.slip.lever_prior_m = 0.5;
+        let mounting = filter.mounting;
         for version in [1, 2] {
             let text = old_json(version);
             assert!(!text.contains("rest_reference") && !text.contains("mounting"));
+            assert!(!text.contains("slip"));
             let dir = TempDir::new(&format!("v{version}"));
             let path = dir.0.join("state.json");
             fs::write(&path, text).expect("write");
             let back = load(&path).expect("old version reads").expect("present");
             assert_eq!(back.rest_reference, None);
-            let (x, p) = back.to_nav(&mounting);
+            let (x, p) = back.to_nav(&filter);
             let (x0, p0) = sample(1.0);
             assert!(x.mount.angle_to(&mounting.rotation()) < 1e-12);
             assert!((x.chi.p - x0.chi.p).amax() < 1e-9);
-            // The 15 states as saved; the mounting's with its prior, uncorrelated.
+            assert_eq!(x.slip.lever, 1.2);
+            // The 15 states as saved; the mounting's and the slip model's with their prior,
+            // uncorrelated.
             let old = p.fixed_view::<15, 15>(0, 0).into_owned();
             assert!((old - p0.fixed_view::<15, 15>(0, 0)).amax() < 1e-15 * p0.amax());
             let var = 4f64.to_radians().powi(2);
+            let slip = filter.slip.prior_variances();
             for i in MOUNT..DIM {
-                assert!((p[(i, i)] - var).abs() < 1e-15, "{}", p[(i, i)]);
+                let want = if i < LEVER { var } else { slip[i - LEVER] };
+                assert!((p[(i, i)] - want).abs() < 1e-15, "{}", p[(i, i)]);
                 assert!((0..MOUNT).all(|j| p[(i, j)] == 0.0 && p[(j, i)] == 0.0));
             }
         }
-        // A version 3 file must be 18×18 with its mounting.
+        // A version 3 file must be 20×20 with its mounting.
         let text = old_json(2).replacen("\"version\": 2", "\"version\": 3", 1);
         let msg = write_and_load("v3-small", &text);
-        assert!(msg.contains("covariance is not 18×18"), "{msg}");
+        assert!(msg.contains("covariance is not 20×20"), "{msg}");
     }
 
     #[test]
@@ -516,15 +544,19 @@ mod tests {
         let path = dir.0.join("state.json");
         let (mut x, p) = sample(1.0);
         x.mount = Rotation3::from_euler_angles(0.03, -0.05, 0.07);
+        x.slip = SlipModel {
+            lever: -0.45,
+            compliance: -0.006,
+        };
         save_atomic(&path, &State::new(&x, &p, 5.0, 1)).expect("save");
         let back = load(&path).expect("load").expect("present");
-        // The configured mounting plays no part once the file has one.
-        let other = MountingConfig {
-            rpy_deg: [9.0, 9.0, 9.0],
-            ..MountingConfig::default()
-        };
+        // The configured mounting and slip model play no part once the file has them.
+        let mut other = FilterConfig::default();
+        other.mounting.rpy_deg = [9.0, 9.0, 9.0];
+        other.slip.lever_m = 3.0;
         let (x2, p2) = back.to_nav(&other);
         assert!(x2.mount.angle_to(&x.mount) < 1e-12);
+        assert_eq!(x2.slip, x.slip);
         assert!((p2 - p).amax() < 1e-15 * p.amax());
     }
 

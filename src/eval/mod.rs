@@ -5,6 +5,7 @@
 pub mod kitti;
 pub mod metrics;
 pub mod plot;
+pub mod slip;
 pub mod stops;
 pub mod tum;
 

@@ -1,8 +1,9 @@
 //! The Right-Invariant EKF of RINS-W (paper Sec. IV-C, Appendix B).
 //!
-//! State x = (R, v, p, b_ω, b_a, R_c) (eq:x, plus the mounting R_c), with (R, v, p) = χ ∈
-//! SE_2(3). Error e = (ξ, e_b, δφ_c) ∈ R¹⁸, right-invariant on χ: χ = exp(ξ) χ̂, b = b̂ + e_b,
-//! and on the right for the mounting: R_c = R̂_c exp(δφ_c). Propagation is eq:prop1–prop3 with the biases
+//! State x = (R, v, p, b_ω, b_a, R_c, d, k) (eq:x, plus the mounting R_c and the slip model's
+//! d, k), with (R, v, p) = χ ∈ SE_2(3). Error e = (ξ, e_b, δφ_c, e_d, e_k) ∈ R²⁰,
+//! right-invariant on χ: χ = exp(ξ) χ̂, b = b̂ + e_b, on the right for the mounting:
+//! R_c = R̂_c exp(δφ_c), additive for d and k. Propagation is eq:prop1–prop3 with the biases
 //! removed from the inputs, the covariance follows the Riccati equation eq:covprop with F and G
 //! of Appendix B, and the motion profiles freeze the state (eq:prop4, eq:prop5) and feed the
 //! pseudo-measurements eq:y_vel, eq:y_ang, eq:y_lat, eq:y_up.
@@ -26,6 +27,9 @@
 //!   few degrees makes them wrong measurements. R_c is a constant (a tiny random walk) that
 //!   only y_lat / y_up see, as AI-IMU carries its car-to-IMU rotation. With `prior_deg = 0` it
 //!   is held at its configured value and the filter is the paper's.
+//! - y_lat holds where the vehicle's lateral velocity is zero, the rear axle, not where the
+//!   IMU is: in a turn the IMU sees d ω_z of lateral velocity, plus the tyres' slip k a_y v.
+//!   [`SlipConfig`] models both; with d = k = 0 held, y_lat is the paper's.
 //!
 //! Nothing here allocates: fixed-size nalgebra matrices, block-structured products.
 
@@ -34,7 +38,8 @@ use super::lie::{skew, Se23, So3, Tangent9};
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 use serde::{Deserialize, Serialize};
 
-/// Error-state layout (paper Sec. IV-C): ξ_R, ξ_v, ξ_p, e_bω, e_ba, then the mounting δφ_c.
+/// Error-state layout (paper Sec. IV-C): ξ_R, ξ_v, ξ_p, e_bω, e_ba, then the mounting δφ_c and
+/// the slip model's e_d, e_k.
 pub const ROT: usize = 0;
 pub const VEL: usize = 3;
 pub const POS: usize = 6;
@@ -42,13 +47,16 @@ pub const BG: usize = 9;
 pub const BA: usize = 12;
 /// Mounting error δφ_c: R_c = R̂_c exp(δφ_c), R_c vehicle ← IMU.
 pub const MOUNT: usize = 15;
+/// Slip model errors: the no-slip point's lever arm, then the cornering compliance.
+pub const LEVER: usize = 18;
+pub const COMPLIANCE: usize = 19;
 /// Dimension of the error state.
-pub const DIM: usize = 18;
-/// Dimension of the process noise w (w_ω, w_a, w_bω, w_ba, w_c).
-pub const NOISE: usize = 15;
+pub const DIM: usize = 20;
+/// Dimension of the process noise w (w_ω, w_a, w_bω, w_ba, w_c, w_lever, w_compliance).
+pub const NOISE: usize = 17;
 
-pub type Cov18 = SMatrix<f64, DIM, DIM>;
-pub type Vector18 = SVector<f64, DIM>;
+pub type Cov = SMatrix<f64, DIM, DIM>;
+pub type ErrVec = SVector<f64, DIM>;
 
 /// Process noise Q (paper Sec. V-A): white noise on the gyro and the accelerometer, random
 /// walk of both biases. Standard deviations per sample at `dt_ref`.
@@ -142,6 +150,62 @@ impl MountingConfig {
     }
 }
 
+/// The vehicle's lateral velocity where the IMU is, for y_lat: v_lat = ω_z (d + k v_fwd²) in
+/// the vehicle frame. d is how far the IMU sits ahead of the point whose lateral velocity is
+/// zero in a turn (the rear axle, for a car whose rear wheels do not steer), k how much the
+/// tyres slip per unit of centripetal acceleration ω_z v_fwd (rad per m/s², negative: the car
+/// slides out of the turn). The gyro's ω_z v_fwd stands in for the lateral acceleration: the
+/// accelerometer's carries the vibration, and the road's bank. The paper's y_lat is d = k = 0.
+/// Both are estimated (two more error states) unless their prior σ is 0; what they give is the
+/// slip angle the gateway reports.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlipConfig {
+    /// Start value of d, m (the IMU's distance ahead of the rear axle, when known).
+    pub lever_m: f64,
+    /// Start value of k, degrees of slip per m/s² of centripetal acceleration.
+    pub compliance_deg_per_mps2: f64,
+    /// Prior 1-σ of d, m (0: held).
+    pub lever_prior_m: f64,
+    /// Prior 1-σ of k, degrees per m/s² (0: held).
+    pub compliance_prior_deg_per_mps2: f64,
+}
+
+impl Default for SlipConfig {
+    fn default() -> Self {
+        Self {
+            lever_m: 0.0,
+            compliance_deg_per_mps2: 0.0,
+            lever_prior_m: 1.0,
+            compliance_prior_deg_per_mps2: 0.5,
+        }
+    }
+}
+
+impl SlipConfig {
+    /// The start values, in the state's units.
+    pub fn start(&self) -> SlipModel {
+        SlipModel {
+            lever: self.lever_m,
+            compliance: self.compliance_deg_per_mps2.to_radians(),
+        }
+    }
+
+    /// Prior variances of (d, k), in the state's units.
+    pub fn prior_variances(&self) -> [f64; 2] {
+        [
+            self.lever_prior_m.powi(2),
+            self.compliance_prior_deg_per_mps2.to_radians().powi(2),
+        ]
+    }
+}
+
+/// Random walk of the slip model's (d, k): m per √s, rad per m/s² per √s.
+pub const SLIP_WALK: [f64; 2] = [1e-3, 1e-5];
+
+/// Largest |d| (m) and |k| (rad per m/s², 1°) the slip model may take.
+pub const SLIP_BOUNDS: [f64; 2] = [5.0, 0.017_453_292_519_943_295];
+
 /// The filter's parameters.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -149,6 +213,14 @@ pub struct FilterConfig {
     pub process: ProcessNoise,
     pub measurement: MeasurementNoise,
     pub mounting: MountingConfig,
+    pub slip: SlipConfig,
+}
+
+/// The slip model's parameters ([`SlipConfig`]): d in m, k in rad per m/s².
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SlipModel {
+    pub lever: f64,
+    pub compliance: f64,
 }
 
 /// The estimated state x̂ (eq:x).
@@ -160,6 +232,8 @@ pub struct NavState {
     pub acc_bias: Vector3<f64>,
     /// R_c: the IMU's mounting, vehicle ← IMU.
     pub mount: Rotation3<f64>,
+    /// The lateral velocity model of y_lat.
+    pub slip: SlipModel,
 }
 
 impl NavState {
@@ -178,6 +252,13 @@ impl NavState {
     pub fn vehicle_attitude(&self) -> Rotation3<f64> {
         self.chi.rot * self.mount.inverse()
     }
+
+    /// The lateral velocity the slip model gives at the IMU, m/s: ω_z (d + k v_fwd²).
+    pub fn model_lateral_velocity(&self, u: &ImuInput) -> f64 {
+        let w_z = (self.mount * (u.gyro - self.gyro_bias)).z;
+        let v = self.vehicle_velocity().x;
+        w_z * (self.slip.lever + self.slip.compliance * v * v)
+    }
 }
 
 /// The IMU inputs of one propagation step (ω^IMU_n, a^IMU_n), held over dt.
@@ -191,12 +272,12 @@ pub struct ImuInput {
 #[derive(Debug, Clone)]
 pub struct Iekf {
     pub x: NavState,
-    pub p: Cov18,
+    pub p: Cov,
     cfg: FilterConfig,
 }
 
 impl Iekf {
-    pub fn new(x: NavState, p: Cov18, cfg: FilterConfig) -> Self {
+    pub fn new(x: NavState, p: Cov, cfg: FilterConfig) -> Self {
         Self { x, p, cfg }
     }
 
@@ -216,12 +297,12 @@ impl Iekf {
     /// Dense F and G of Appendix B at the current state (reference form; the filter itself
     /// uses the block-structured products). Columns of G: w_ω, w_a, w_bω, w_ba, and the
     /// mounting's walk w_c (zero when the mounting is held).
-    pub fn jacobians(&self, dt: f64, z: MotionFlags) -> (Cov18, SMatrix<f64, DIM, NOISE>) {
+    pub fn jacobians(&self, dt: f64, z: MotionFlags) -> (Cov, SMatrix<f64, DIM, NOISE>) {
         let r = *self.x.chi.rot.matrix();
         let vr = skew(&self.x.chi.v) * r;
         let pr = skew(&self.x.chi.p) * r;
         let i3 = Matrix3::identity();
-        let mut a = Cov18::zeros();
+        let mut a = Cov::zeros();
         let mut g = SMatrix::<f64, DIM, NOISE>::zeros();
         if !z.ang {
             // Everything the gyro error does; it also moves ξ_v, ξ_p while stopped.
@@ -244,7 +325,9 @@ impl Iekf {
         if self.cfg.mounting.estimated() {
             g.fixed_view_mut::<3, 3>(MOUNT, 12).copy_from(&i3);
         }
-        (Cov18::identity() + a * dt, g * dt)
+        g[(LEVER, 15)] = 1.0;
+        g[(COMPLIANCE, 16)] = 1.0;
+        (Cov::identity() + a * dt, g * dt)
     }
 
     /// Q at this dt: the paper's per-sample variances rescaled by dt_ref / dt (see module doc).
@@ -260,7 +343,13 @@ impl Iekf {
             q.acc_bias * q.acc_bias * scale,
             w * w / dt,
         ];
-        SMatrix::<f64, NOISE, NOISE>::from_fn(|i, j| if i == j { d[i / 3] } else { 0.0 })
+        let slip = self.slip_walk();
+        SMatrix::<f64, NOISE, NOISE>::from_fn(|i, j| match (i == j, i) {
+            (false, _) => 0.0,
+            (true, 15) => slip[0] * slip[0] / dt,
+            (true, 16) => slip[1] * slip[1] / dt,
+            (true, _) => d[i / 3],
+        })
     }
 
     /// P ← F P Fᵀ + G Q Gᵀ with F = I + A dt (Appendix B), computed block by block:
@@ -282,8 +371,8 @@ impl Iekf {
             z,
         };
 
-        let ap = blocks.apply(&self.p); // A P, 9×18
-        let apt = ap.transpose(); // (A P)ᵀ = P Aᵀ, 18×9
+        let ap = blocks.apply(&self.p); // A P, 9×20
+        let apt = ap.transpose(); // (A P)ᵀ = P Aᵀ, 20×9
         let apat = blocks.apply(&apt); // A P Aᵀ, 9×9
 
         // In place, and symmetric by construction: the same numbers go into each (i, j) and
@@ -328,6 +417,7 @@ impl Iekf {
         let vp = -vx * px * wg;
         let pp = -px * px * wg;
 
+        let slip_walk = self.slip_walk();
         let pm = &mut self.p;
         add_block(pm, ROT, ROT, &rr);
         add_block(pm, ROT, VEL, &rv);
@@ -345,6 +435,27 @@ impl Iekf {
             let w = m.walk_deg_per_sqrt_s.to_radians();
             add_block(pm, MOUNT, MOUNT, &(i3 * (w * w * dt)));
         }
+        for (i, w) in slip_walk.into_iter().enumerate() {
+            pm[(LEVER + i, LEVER + i)] += w * w * dt;
+        }
+    }
+
+    /// Random walk of (d, k) per √s: zero for a held parameter. The load, the tyres and their
+    /// pressure change k slowly; d only if the IMU moves.
+    fn slip_walk(&self) -> [f64; 2] {
+        let s = &self.cfg.slip;
+        [
+            if s.lever_prior_m > 0.0 {
+                SLIP_WALK[0]
+            } else {
+                0.0
+            },
+            if s.compliance_prior_deg_per_mps2 > 0.0 {
+                SLIP_WALK[1]
+            } else {
+                0.0
+            },
+        ]
     }
 
     /// The update step (eq:gain–eq:upcov) with the pseudo-measurements of the detected
@@ -356,16 +467,18 @@ impl Iekf {
         let mut r = SVector::<f64, 9>::zeros();
         let mut n = SVector::<f64, 9>::zeros();
         let m = self.stack_measurements(u, z, &mut h, &mut r, &mut n);
-        // The 3-column blocks of e that H touches (ROT, VEL, POS, BG, BA, MOUNT): the
-        // products with H skip the others.
+        // The column blocks of e that H touches (ROT, VEL, POS, BG, BA, MOUNT, and the slip
+        // model's two): the products with H skip the others.
         let lat_up = !z.vel && (z.lat || z.up);
+        let lat = !z.vel && z.lat;
         let blocks = [
             z.vel,
             z.vel || lat_up,
             false,
-            z.ang,
-            z.vel,
+            z.ang || lat,
+            z.vel || lat,
             lat_up && self.cfg.mounting.estimated(),
+            lat,
         ];
         match m {
             0 => {}
@@ -414,7 +527,12 @@ impl Iekf {
             r[row] = dir.dot(&innovation);
             noise[row] = sigma * sigma + extra;
         }
-        self.update_rows::<2>(&h, &r, &noise, &[true, false, false, false, false, false]);
+        self.update_rows::<2>(
+            &h,
+            &r,
+            &noise,
+            &[true, false, false, false, false, false, false],
+        );
     }
 
     /// A one-off update: the vehicle's attitude (R R_cᵀ) about each given world axis is that
@@ -439,7 +557,7 @@ impl Iekf {
             r[row] = axis.dot(&e);
             noise[row] = sigma * sigma;
         }
-        let blocks = [true, false, false, false, false, true];
+        let blocks = [true, false, false, false, false, true, false];
         match axes.len() {
             0 => {}
             1 => self.update_rows::<1>(&h, &r, &noise, &blocks),
@@ -483,17 +601,48 @@ impl Iekf {
             let h_mount = -rc * skew(&v_body);
             let v_c = rc * v_body;
             let estimated = self.cfg.mounting.estimated();
-            for (on, axis, sigma) in [(z.lat, 1, mn.lat), (z.up, 2, mn.up)] {
-                if on {
-                    h.fixed_view_mut::<1, 3>(m, VEL).copy_from(&h_vel.row(axis));
-                    if estimated {
-                        h.fixed_view_mut::<1, 3>(m, MOUNT)
-                            .copy_from(&h_mount.row(axis));
-                    }
-                    r[m] = -v_c[axis];
-                    n[m] = sigma * sigma;
-                    m += 1;
+            if z.lat {
+                // y_lat against the slip model: v_c,y − ω_c,z (d + k v_c,x²) = 0, with
+                // ω_c = R_c (ω − b_ω) ([`SlipConfig`]).
+                let w_b = u.gyro - self.x.gyro_bias;
+                let w_z = (rc * w_b).z;
+                let SlipModel {
+                    lever: d,
+                    compliance: k,
+                } = self.x.slip;
+                let reach = d + k * v_c.x * v_c.x;
+                // ∂(ω_z k v_x²)/∂v_x. Not used while the forward speed is uncertain: the model
+                // is then a poor witness of it, and the product k v_x² is far from linear.
+                let speed_known = self.p[(VEL, VEL)] + self.p[(VEL + 1, VEL + 1)] < 0.1;
+                let dvx = if speed_known {
+                    2.0 * k * w_z * v_c.x
+                } else {
+                    0.0
+                };
+                h.fixed_view_mut::<1, 3>(m, VEL)
+                    .copy_from(&(h_vel.row(1) - h_vel.row(0) * dvx));
+                if estimated {
+                    let hm =
+                        h_mount.row(1) - h_mount.row(0) * dvx + (rc * skew(&w_b)).row(2) * reach;
+                    h.fixed_view_mut::<1, 3>(m, MOUNT).copy_from(&hm);
                 }
+                h.fixed_view_mut::<1, 3>(m, BG)
+                    .copy_from(&(rc.row(2) * reach));
+                h[(m, LEVER)] = -w_z;
+                h[(m, COMPLIANCE)] = -w_z * v_c.x * v_c.x;
+                r[m] = -(v_c.y - w_z * reach);
+                n[m] = mn.lat * mn.lat;
+                m += 1;
+            }
+            if z.up {
+                h.fixed_view_mut::<1, 3>(m, VEL).copy_from(&h_vel.row(2));
+                if estimated {
+                    h.fixed_view_mut::<1, 3>(m, MOUNT)
+                        .copy_from(&h_mount.row(2));
+                }
+                r[m] = -v_c.z;
+                n[m] = mn.up * mn.up;
+                m += 1;
             }
         }
         if z.ang {
@@ -515,25 +664,33 @@ impl Iekf {
         h_all: &SMatrix<f64, 9, DIM>,
         r_all: &SVector<f64, 9>,
         n_all: &SVector<f64, 9>,
-        blocks: &[bool; 6],
+        blocks: &[bool; 7],
     ) {
         let h: SMatrix<f64, M, DIM> = h_all.fixed_rows::<M>(0).into_owned();
         let r: SVector<f64, M> = r_all.fixed_rows::<M>(0).into_owned();
         let n: SVector<f64, M> = n_all.fixed_rows::<M>(0).into_owned();
 
-        // X Hᵀ for an 18-column X, through the non-zero column blocks of H only.
-        let times_ht = |x: &Cov18| {
+        // X Hᵀ for a 20-column X, through the non-zero column blocks of H only: six blocks
+        // of three, then the slip model's two.
+        let (slip_on, three) = (blocks[6], &blocks[..6]);
+        let times_ht = |x: &Cov| {
             let mut out = SMatrix::<f64, DIM, M>::zeros();
-            for (b, _) in blocks.iter().enumerate().filter(|(_, on)| **on) {
+            for (b, _) in three.iter().enumerate().filter(|(_, on)| **on) {
                 out += x.fixed_columns::<3>(3 * b) * h.fixed_columns::<3>(3 * b).transpose();
+            }
+            if slip_on {
+                out += x.fixed_columns::<2>(LEVER) * h.fixed_columns::<2>(LEVER).transpose();
             }
             out
         };
 
-        let pht = times_ht(&self.p); // 18×M
+        let pht = times_ht(&self.p); // 20×M
         let mut s = SMatrix::<f64, M, M>::zeros();
-        for (b, _) in blocks.iter().enumerate().filter(|(_, on)| **on) {
+        for (b, _) in three.iter().enumerate().filter(|(_, on)| **on) {
             s += h.fixed_columns::<3>(3 * b) * pht.fixed_rows::<3>(3 * b);
+        }
+        if slip_on {
+            s += h.fixed_columns::<2>(LEVER) * pht.fixed_rows::<2>(LEVER);
         }
         for i in 0..M {
             s[(i, i)] += n[i];
@@ -543,10 +700,10 @@ impl Iekf {
             // Skip this update rather than corrupt the state.
             return;
         };
-        let k = chol.solve(&pht.transpose()).transpose(); // 18×M, K = P Hᵀ S⁻¹
+        let k = chol.solve(&pht.transpose()).transpose(); // 20×M, K = P Hᵀ S⁻¹
         let e = k * r;
 
-        // Joseph form P⁺ = (I − KH) P (I − KH)ᵀ + K N Kᵀ, expanded to avoid 18×18×18 products:
+        // Joseph form P⁺ = (I − KH) P (I − KH)ᵀ + K N Kᵀ, expanded to avoid 20×20×20 products:
         // A = (I − KH) P = P − K (HP);  P⁺ = A − (A Hᵀ − K N) Kᵀ.
         let a = self.p - k * pht.transpose();
         let kn = SMatrix::<f64, DIM, M>::from_fn(|i, j| k[(i, j)] * n[j]);
@@ -558,7 +715,7 @@ impl Iekf {
 
     /// χ̂⁺ = exp(ξ⁺) χ̂, b̂⁺ = b̂ + e_b⁺ (eq:upstate), R̂_c⁺ = R̂_c exp(δφ_c⁺), then
     /// re-orthonormalise the rotations.
-    fn apply_correction(&mut self, e: &Vector18) {
+    fn apply_correction(&mut self, e: &ErrVec) {
         let xi: Tangent9 = e.fixed_rows::<9>(0).into_owned();
         self.x.chi = self.x.chi.plus_left(&xi);
         self.x.gyro_bias += e.fixed_rows::<3>(BG);
@@ -568,6 +725,11 @@ impl Iekf {
             let d = e.fixed_rows::<3>(MOUNT).into_owned();
             self.x.mount = reorthonormalise(&(self.x.mount * So3::exp(&d)));
         }
+        // Inside what a road vehicle can be: a lever arm of a car's length, a slip of a few
+        // degrees per g. A wild correction (a divergence elsewhere) stops at the bound.
+        self.x.slip.lever = (self.x.slip.lever + e[LEVER]).clamp(-SLIP_BOUNDS[0], SLIP_BOUNDS[0]);
+        self.x.slip.compliance =
+            (self.x.slip.compliance + e[COMPLIANCE]).clamp(-SLIP_BOUNDS[1], SLIP_BOUNDS[1]);
     }
 
     fn symmetrise(&mut self) {
@@ -591,8 +753,33 @@ impl Iekf {
         c.diagonal().map(|v| v.max(0.0).sqrt())
     }
 
+    /// The slip angle at the IMU, β = atan2(v_c,y, v_c,x) of the vehicle-frame velocity, and
+    /// its 1-σ from P, rad; NaN when the horizontal speed is below `min_speed`. Where y_lat
+    /// applies, v_c,y is the slip model's (ω_z (d + k v²)), so β is what d and k say; where
+    /// the detector says the vehicle slides, it is what the IMU integrates.
+    pub fn slip_angle(&self, min_speed: f64) -> (f64, f64) {
+        let v_b = self.x.imu_velocity();
+        let rc = *self.x.mount.matrix();
+        let v_c = rc * v_b;
+        let speed2 = v_c.x * v_c.x + v_c.y * v_c.y;
+        if !(speed2.is_finite() && speed2 > min_speed * min_speed) {
+            return (f64::NAN, f64::NAN);
+        }
+        // ∂β/∂v_c (x, y), then v_c's error: R̂_c Rᵀ on ξ_v, −R̂_c (v_b)× on δφ_c.
+        let g = nalgebra::RowVector3::new(-v_c.y, v_c.x, 0.0) / speed2;
+        let jv = g * rc * self.x.chi.rot.matrix().transpose();
+        let jm = -g * rc * skew(&v_b);
+        let pvv = self.p.fixed_view::<3, 3>(VEL, VEL);
+        let pvm = self.p.fixed_view::<3, 3>(VEL, MOUNT);
+        let pmm = self.p.fixed_view::<3, 3>(MOUNT, MOUNT);
+        let var = (jv * pvv * jv.transpose())[0]
+            + 2.0 * (jv * pvm * jm.transpose())[0]
+            + (jm * pmm * jm.transpose())[0];
+        (v_c.y.atan2(v_c.x), var.max(0.0).sqrt())
+    }
+
     /// 1-σ of the error-state components (sqrt of the diagonal of P).
-    pub fn sigma(&self) -> Vector18 {
+    pub fn sigma(&self) -> ErrVec {
         self.p.diagonal().map(|x| x.max(0.0).sqrt())
     }
 }
@@ -609,9 +796,9 @@ struct ABlocks {
 }
 
 impl ABlocks {
-    /// Rows ROT..POS+3 of A·X for any X with 18 rows (A is zero outside them):
+    /// Rows ROT..POS+3 of A·X for any X with 20 rows (A is zero outside them):
     /// row ξ_R: −R X_bω; row ξ_v: (g)× X_R − (v)×R X_bω − R X_ba; row ξ_p: X_v − (p)×R X_bω.
-    /// Column by column: a column of X is 18 contiguous numbers (column-major storage), and
+    /// Column by column: a column of X is 20 contiguous numbers (column-major storage), and
     /// each output column is five 3×3 matrix–vector products kept in registers.
     fn apply<const C: usize>(&self, x: &SMatrix<f64, DIM, C>) -> SMatrix<f64, 9, C> {
         let mut out = SMatrix::<f64, 9, C>::zeros();
@@ -660,7 +847,7 @@ pub fn propagate_state(x: &NavState, u: &ImuInput, dt: f64, z: MotionFlags) -> N
 }
 
 #[inline]
-fn add_block(p: &mut Cov18, row: usize, col: usize, b: &Matrix3<f64>) {
+fn add_block(p: &mut Cov, row: usize, col: usize, b: &Matrix3<f64>) {
     let mut v = p.fixed_view_mut::<3, 3>(row, col);
     v += b;
 }

@@ -10,9 +10,7 @@
 //! never flag a stop on this one, and the filter would never start. A drive that does not
 //! start stopped waits for its first stop: the pipeline reports `Initialising` until then.
 
-use super::iekf::{
-    Cov18, FilterConfig, Iekf, MountingConfig, NavState, BA, BG, MOUNT, POS, ROT, VEL,
-};
+use super::iekf::{Cov, FilterConfig, Iekf, NavState, BA, BG, LEVER, MOUNT, POS, ROT, VEL};
 use super::imu::ImuSample;
 use super::lie::Se23;
 use super::lie::So3;
@@ -130,8 +128,9 @@ impl Alignment {
         yaw: f64,
         position: Vector3<f64>,
         cfg: &InitConfig,
-        mounting: &MountingConfig,
-    ) -> (NavState, Cov18) {
+        filter: &FilterConfig,
+    ) -> (NavState, Cov) {
+        let mounting = &filter.mounting;
         let (roll, pitch) = self.roll_pitch();
         let mount = mounting.rotation();
         let rot = imu_attitude(roll, pitch, yaw, &mount);
@@ -140,8 +139,9 @@ impl Alignment {
             gyro_bias: self.mean_gyro,
             acc_bias: Vector3::zeros(),
             mount,
+            slip: filter.slip.start(),
         };
-        let mut p = Cov18::zeros();
+        let mut p = Cov::zeros();
         // ξ_R is a world-frame error: x, y tilt about the level axes, z about the vertical.
         let rp = cfg.sigma_roll_pitch * cfg.sigma_roll_pitch;
         set_diag(&mut p, ROT, [rp, rp, cfg.sigma_yaw * cfg.sigma_yaw]);
@@ -149,6 +149,7 @@ impl Alignment {
         set_diag(&mut p, POS, [cfg.sigma_pos * cfg.sigma_pos; 3]);
         set_diag(&mut p, BG, [cfg.sigma_gyro_bias * cfg.sigma_gyro_bias; 3]);
         set_diag(&mut p, BA, [cfg.sigma_acc_bias * cfg.sigma_acc_bias; 3]);
+        set_slip_prior(&mut p, filter);
         if mounting.estimated() {
             let prior = Matrix3::identity() * mounting.prior_deg.to_radians().powi(2);
             let up = Matrix3::from_diagonal(&Vector3::z());
@@ -175,7 +176,7 @@ fn imu_attitude(roll: f64, pitch: f64, yaw: f64, mount: &Rotation3<f64>) -> Rota
 /// The mounting's prior `pc` (about the IMU's axes), and the attitude error it implies: with
 /// R = R_v R_c, an error δφ_c of the mounting is an error R̂ δφ_c of the IMU's attitude in the
 /// world frame, of which `axes` (a projection onto world axes) is not known from elsewhere.
-fn add_mounting_prior(p: &mut Cov18, rot: &Rotation3<f64>, pc: &Matrix3<f64>, axes: &Matrix3<f64>) {
+fn add_mounting_prior(p: &mut Cov, rot: &Rotation3<f64>, pc: &Matrix3<f64>, axes: &Matrix3<f64>) {
     let pc = *pc;
     let coupling = axes * rot.matrix() * pc; // Cov(ξ_R, δφ_c)
     let mut rr = p.fixed_view_mut::<3, 3>(ROT, ROT);
@@ -232,9 +233,10 @@ pub fn given_state(
     v: Vector3<f64>,
     p: Vector3<f64>,
     cfg: &InitConfig,
-    mounting: &MountingConfig,
+    filter: &FilterConfig,
     level: Option<&Levelling>,
-) -> (NavState, Cov18) {
+) -> (NavState, Cov) {
+    let mounting = &filter.mounting;
     let mount = mounting.rotation();
     let imu = rot * mount;
     let x = NavState {
@@ -242,8 +244,9 @@ pub fn given_state(
         gyro_bias: Vector3::zeros(),
         acc_bias: Vector3::zeros(),
         mount,
+        slip: filter.slip.start(),
     };
-    let mut cov = Cov18::zeros();
+    let mut cov = Cov::zeros();
     let rp = cfg.sigma_roll_pitch * cfg.sigma_roll_pitch;
     set_diag(&mut cov, ROT, [rp, rp, cfg.sigma_yaw * cfg.sigma_yaw]);
     set_diag(
@@ -258,6 +261,7 @@ pub fn given_state(
         [cfg.sigma_gyro_bias_unknown * cfg.sigma_gyro_bias_unknown; 3],
     );
     set_diag(&mut cov, BA, [cfg.sigma_acc_bias * cfg.sigma_acc_bias; 3]);
+    set_slip_prior(&mut cov, filter);
     if !mounting.estimated() {
         return (x, cov);
     }
@@ -279,11 +283,7 @@ pub fn given_state(
     let wide = prior[(0, 0)].max(cfg.sigma_roll_pitch.powi(2));
     set_diag(&mut cov, ROT, [wide, wide, 100.0 * wide]);
     set_diag(&mut cov, MOUNT, [prior[(0, 0)]; 3]);
-    let filter_cfg = FilterConfig {
-        mounting: *mounting,
-        ..FilterConfig::default()
-    };
-    let mut f = Iekf::new(x, cov, filter_cfg);
+    let mut f = Iekf::new(x, cov, *filter);
     // A tilt of several degrees is too far for one linearised update: the same measurement
     // in steps, each with its share of the information (noise × √steps), re-linearised in
     // between (a recursive update).
@@ -305,7 +305,14 @@ pub fn given_state(
     (f.x, f.p)
 }
 
-fn set_diag(p: &mut Cov18, at: usize, d: [f64; 3]) {
+/// The slip model's prior: (d, k) uncorrelated with the rest.
+fn set_slip_prior(p: &mut Cov, filter: &FilterConfig) {
+    for (i, v) in filter.slip.prior_variances().into_iter().enumerate() {
+        p[(LEVER + i, LEVER + i)] = v;
+    }
+}
+
+fn set_diag(p: &mut Cov, at: usize, d: [f64; 3]) {
     for (k, v) in d.into_iter().enumerate() {
         p[(at + k, at + k)] = v;
     }
@@ -356,7 +363,7 @@ mod tests {
             1.0,
             Vector3::new(1.0, 2.0, 3.0),
             &cfg,
-            &MountingConfig::default(),
+            &FilterConfig::default(),
         );
         // 150 samples of 0.01 m/s² noise: the mean tilts by ~1e-4 rad.
         assert_relative_eq!(x.chi.rot.matrix(), truth.matrix(), epsilon = 1e-3);
@@ -389,7 +396,7 @@ mod tests {
     #[test]
     fn a_truth_start_levels_a_mounted_imu_and_ties_roll_and_heading_to_the_vehicle() {
         let cfg = InitConfig::default();
-        let mounting = MountingConfig::default();
+        let filter = FilterConfig::default();
         let vehicle = deg(1.0, -2.0, 30.0);
         let true_mount = deg(2.0, -3.0, 4.0);
         let imu = vehicle * true_mount;
@@ -402,7 +409,7 @@ mod tests {
             world,
         };
         let v = vehicle * Vector3::new(10.0, 0.0, 0.0);
-        let (x, p) = given_state(vehicle, v, Vector3::zeros(), &cfg, &mounting, Some(&level));
+        let (x, p) = given_state(vehicle, v, Vector3::zeros(), &cfg, &filter, Some(&level));
         // The IMU's "up" is its own, to the levelling's accuracy (0.05 m/s on 9.8 m/s).
         let up = |r: &Rotation3<f64>| r.inverse() * Vector3::z();
         let tilt = up(&x.chi.rot).angle(&up(&imu)).to_degrees();
@@ -432,7 +439,7 @@ mod tests {
         assert!(p.cholesky().is_some());
         // Without a levelling, the truth's attitude is the vehicle's and the IMU's is off by
         // the whole mounting: the start value is the vehicle's, with the prior correlated.
-        let (x, p) = given_state(vehicle, v, Vector3::zeros(), &cfg, &mounting, None);
+        let (x, p) = given_state(vehicle, v, Vector3::zeros(), &cfg, &filter, None);
         assert!((x.chi.rot.matrix() - vehicle.matrix()).amax() < 1e-12);
         let c = p[(ROT, MOUNT)] / (p[(ROT, ROT)] * p[(MOUNT, MOUNT)]).sqrt();
         assert!(c.abs() > 0.5, "correlation {c}");
@@ -442,10 +449,8 @@ mod tests {
     #[test]
     fn a_stop_start_gives_the_vehicle_the_heading_through_the_configured_mounting() {
         let cfg = InitConfig::default();
-        let mounting = MountingConfig {
-            rpy_deg: [0.0, 0.0, 6.0],
-            ..MountingConfig::default()
-        };
+        let mut filter = FilterConfig::default();
+        filter.mounting.rpy_deg = [0.0, 0.0, 6.0];
         let imu = deg(0.5, -1.0, 46.0);
         let al = Alignment {
             t_end: 2.0,
@@ -454,7 +459,7 @@ mod tests {
             mean_acc: imu.inverse() * -GRAVITY,
             mean_gyro: Vector3::zeros(),
         };
-        let (x, p) = al.initial_state(40f64.to_radians(), Vector3::zeros(), &cfg, &mounting);
+        let (x, p) = al.initial_state(40f64.to_radians(), Vector3::zeros(), &cfg, &filter);
         // Roll and pitch from gravity, heading about 40° + the mounting's 6°.
         let up = |r: &Rotation3<f64>| r.inverse() * Vector3::z();
         assert!(up(&x.chi.rot).angle(&up(&imu)) < 1e-9);

@@ -1,6 +1,6 @@
 use super::*;
 use crate::detector::Scores;
-use crate::nav::iekf::{NavState, Vector18};
+use crate::nav::iekf::{ErrVec, NavState};
 use crate::nav::lie::Se23;
 use nalgebra::Rotation3;
 use proptest::prelude::*;
@@ -497,7 +497,7 @@ fn nav_output(status: Status) -> NavOutput {
     let mount = Rotation3::from_euler_angles(0.03, -0.04, 0.05);
     let rot = vehicle * mount;
     let v = vehicle * Vector3::new(12.0, 0.4, -0.05);
-    let mut sigma = Vector18::zeros();
+    let mut sigma = ErrVec::zeros();
     for i in 0..18 {
         sigma[i] = 0.001 * (i + 1) as f64;
     }
@@ -513,10 +513,13 @@ fn nav_output(status: Status) -> NavOutput {
             gyro_bias: Vector3::zeros(),
             acc_bias: Vector3::zeros(),
             mount,
+            slip: Default::default(),
         },
         sigma,
         sigma_attitude: Vector3::new(0.001, 0.002, 0.003),
         mount_estimated: true,
+        slip: 0.4f64.atan2(12.0),
+        sigma_slip: 0.02,
         scores: Scores([0.1, 0.99, 0.5, 1.0]),
         flags: MotionFlags::from_bits(0b1010),
         gap: true,
@@ -577,6 +580,7 @@ fn nav_output_round_trips_within_quantisation() {
     );
     let slip = r.slip_deg.expect("moving: valid");
     assert!((slip - vb.y.atan2(vb.x).to_degrees()).abs() <= 0.005 + 1e-9);
+    assert!((r.sigma_slip_deg - 0.02f64.to_degrees()).abs() <= 0.025 + 1e-9);
     assert!((r.sigma_heading_deg - 0.003f64.to_degrees()).abs() <= 0.005 + 1e-9);
     // The mounting, and everything above in the vehicle frame through it.
     assert!(r.mount_estimated);
@@ -631,7 +635,7 @@ fn attitude_follows_the_oxts_convention() {
 #[test]
 fn initialising_sends_not_available_markers() {
     let mut out = nav_output(Status::Initialising);
-    out.sigma = Vector18::from_element(f64::INFINITY);
+    out.sigma = ErrVec::from_element(f64::INFINITY);
     let (r, frames) = encode_decode(&out, "something-new");
     assert!(!r.running);
     assert_eq!(r.detector, DETECTOR_OTHER);

@@ -14,6 +14,10 @@ fn state() -> NavState {
         gyro_bias: Vector3::new(0.002, -0.001, 0.003),
         acc_bias: Vector3::new(0.05, -0.02, 0.03),
         mount: So3::exp(&Vector3::new(0.02, -0.03, 0.05)),
+        slip: SlipModel {
+            lever: 0.7,
+            compliance: -0.005,
+        },
     }
 }
 
@@ -24,32 +28,36 @@ fn input() -> ImuInput {
     }
 }
 
-fn random_spd(seed: u64) -> Cov18 {
+fn random_spd(seed: u64) -> Cov {
     // A deterministic, well-conditioned SPD matrix: L Lᵀ + I.
     let mut s = seed;
-    let l = Cov18::from_fn(|_, _| {
+    let l = Cov::from_fn(|_, _| {
         s = s
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
         ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.2
     });
-    l * l.transpose() + Cov18::identity() * 1e-2
+    l * l.transpose() + Cov::identity() * 1e-2
 }
 
-/// x = exp(ξ) x̂, b = b̂ + e_b, R_c = R̂_c exp(δφ_c).
-fn retract(x: &NavState, e: &Vector18) -> NavState {
+/// x = exp(ξ) x̂, b = b̂ + e_b, R_c = R̂_c exp(δφ_c), (d, k) + (e_d, e_k).
+fn retract(x: &NavState, e: &ErrVec) -> NavState {
     NavState {
         chi: x.chi.plus_left(&e.fixed_rows::<9>(0).into_owned()),
         gyro_bias: x.gyro_bias + e.fixed_rows::<3>(BG),
         acc_bias: x.acc_bias + e.fixed_rows::<3>(BA),
         mount: x.mount * So3::exp(&e.fixed_rows::<3>(MOUNT).into_owned()),
+        slip: SlipModel {
+            lever: x.slip.lever + e[LEVER],
+            compliance: x.slip.compliance + e[COMPLIANCE],
+        },
     }
 }
 
 /// e such that x = exp(ξ) x̂, b = b̂ + e_b, R_c = R̂_c exp(δφ_c).
-fn error(x: &NavState, xhat: &NavState) -> Vector18 {
+fn error(x: &NavState, xhat: &NavState) -> ErrVec {
     let xi = x.chi.compose(&xhat.chi.inverse()).log();
-    let mut e = Vector18::zeros();
+    let mut e = ErrVec::zeros();
     e.fixed_rows_mut::<9>(0).copy_from(&xi);
     e.fixed_rows_mut::<3>(BG)
         .copy_from(&(x.gyro_bias - xhat.gyro_bias));
@@ -57,6 +65,8 @@ fn error(x: &NavState, xhat: &NavState) -> Vector18 {
         .copy_from(&(x.acc_bias - xhat.acc_bias));
     e.fixed_rows_mut::<3>(MOUNT)
         .copy_from(&So3::log(&(xhat.mount.inverse() * x.mount)));
+    e[LEVER] = x.slip.lever - xhat.slip.lever;
+    e[COMPLIANCE] = x.slip.compliance - xhat.slip.compliance;
     e
 }
 
@@ -70,13 +80,13 @@ fn f_matches_the_error_dynamics() {
     let dt = 1e-3;
     let xhat = state();
     for z in all_flag_sets() {
-        let filter = Iekf::new(xhat, Cov18::identity(), FilterConfig::default());
+        let filter = Iekf::new(xhat, Cov::identity(), FilterConfig::default());
         let (f, _) = filter.jacobians(dt, z);
         let xhat_next = propagate_state(&xhat, &input(), dt, z);
         let h = 1e-6;
-        let mut numeric = Cov18::zeros();
+        let mut numeric = Cov::zeros();
         for i in 0..DIM {
-            let mut de = Vector18::zeros();
+            let mut de = ErrVec::zeros();
             de[i] = h;
             let plus = error(
                 &propagate_state(&retract(&xhat, &de), &input(), dt, z),
@@ -88,8 +98,8 @@ fn f_matches_the_error_dynamics() {
             );
             numeric.set_column(i, &((plus - minus) / (2.0 * h)));
         }
-        let a_numeric = (numeric - Cov18::identity()) / dt;
-        let a = (f - Cov18::identity()) / dt;
+        let a_numeric = (numeric - Cov::identity()) / dt;
+        let a = (f - Cov::identity()) / dt;
         // The difference is O(dt): terms like R J_r(ω dt) and the v dt² coupling.
         let err = (a_numeric - a).abs().max();
         assert!(
@@ -106,7 +116,7 @@ fn g_matches_the_noise_dynamics() {
     let dt = 1e-3;
     let xhat = state();
     for z in all_flag_sets() {
-        let filter = Iekf::new(xhat, Cov18::identity(), FilterConfig::default());
+        let filter = Iekf::new(xhat, Cov::identity(), FilterConfig::default());
         let (_, g) = filter.jacobians(dt, z);
         let xhat_next = propagate_state(&xhat, &input(), dt, z);
         let h = 1e-6;
@@ -128,6 +138,8 @@ fn g_matches_the_noise_dynamics() {
                     2 => next.gyro_bias += step,
                     3 => next.acc_bias += step,
                     4 => next.mount *= So3::exp(&step),
+                    5 if i == 15 => next.slip.lever += w * dt,
+                    5 => next.slip.compliance += w * dt,
                     _ => {}
                 }
                 x = next;
@@ -165,7 +177,7 @@ fn numeric_h<const M: usize>(
     let h = 1e-6;
     let mut j = SMatrix::<f64, M, DIM>::zeros();
     for i in 0..DIM {
-        let mut de = Vector18::zeros();
+        let mut de = ErrVec::zeros();
         de[i] = h;
         j.set_column(
             i,
@@ -178,7 +190,8 @@ fn numeric_h<const M: usize>(
 #[test]
 fn h_matches_the_measurement_functions() {
     let xhat = state();
-    let filter = Iekf::new(xhat, Cov18::identity(), FilterConfig::default());
+    // A known forward speed (σ 0.1 m/s): y_lat's slip model then uses its full Jacobian.
+    let filter = Iekf::new(xhat, Cov::identity() * 0.01, FilterConfig::default());
     let mut h = SMatrix::<f64, 9, DIM>::zeros();
     let mut r = SVector::<f64, 9>::zeros();
     let mut n = SVector::<f64, 9>::zeros();
@@ -225,9 +238,13 @@ fn h_matches_the_measurement_functions() {
         filter.stack_measurements(&input(), z, &mut h, &mut r, &mut n),
         2
     );
-    // In the vehicle frame, through the mounting (state() is mounted a few degrees off).
+    // In the vehicle frame, through the mounting (state() is mounted a few degrees off), and
+    // y_lat against the slip model (state() has one).
     let numeric_lat_up = numeric_h(
-        |x| x.vehicle_velocity().fixed_rows::<2>(1).into_owned(),
+        |x| {
+            let v = x.vehicle_velocity();
+            SVector::<f64, 2>::new(v.y - x.model_lateral_velocity(&input()), v.z)
+        },
         &xhat,
     );
     assert_relative_eq!(
@@ -305,7 +322,7 @@ fn zupt_drives_velocity_to_zero_and_estimates_gyro_bias() {
     );
     x.gyro_bias = Vector3::zeros();
     x.acc_bias = Vector3::zeros();
-    let mut p = Cov18::identity() * 1e-4;
+    let mut p = Cov::identity() * 1e-4;
     p.fixed_view_mut::<3, 3>(VEL, VEL).fill_diagonal(1.0);
     p.fixed_view_mut::<3, 3>(BG, BG).fill_diagonal(1e-4);
     let mut filter = Iekf::new(x, p, FilterConfig::default());
