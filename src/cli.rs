@@ -125,12 +125,9 @@ impl RunOptions {
             m.prior_deg = s;
         }
         if self.no_slip_model {
-            cfg.filter.slip = crate::nav::iekf::SlipConfig {
-                lever_m: 0.0,
-                compliance_deg_per_mps2: 0.0,
-                lever_prior_m: 0.0,
-                compliance_prior_deg_per_mps2: 0.0,
-            };
+            let s = &mut cfg.filter.slip;
+            (s.lever_m, s.compliance_deg_per_mps2) = (0.0, 0.0);
+            (s.lever_prior_m, s.compliance_prior_deg_per_mps2) = (0.0, 0.0);
         }
         cfg
     }

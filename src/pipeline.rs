@@ -152,7 +152,8 @@ pub struct NavOutput {
     pub sigma_attitude: Vector3<f64>,
     /// The filter estimates the mounting (else it is held at its configured value).
     pub mount_estimated: bool,
-    /// The slip angle β at the IMU, atan2(v_lat, v_fwd) in the vehicle frame, rad, and its
+    /// The slip angle β at the configured reference point (`[pipeline.filter.slip]
+    /// reference`, default the IMU), atan2(v_lat, v_fwd) in the vehicle frame, rad, and its
     /// 1-σ (NaN below 0.5 m/s or while initialising: the angle of nothing).
     pub slip: f64,
     pub sigma_slip: f64,
@@ -332,7 +333,7 @@ impl Pipeline {
 
         Ok(match &self.filter {
             Some(f) => {
-                let slip = f.slip_angle(MIN_SLIP_SPEED);
+                let slip = f.slip_angle(MIN_SLIP_SPEED, &s.gyro);
                 NavOutput {
                     t: s.t,
                     status: Status::Running,

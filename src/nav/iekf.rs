@@ -169,6 +169,10 @@ pub struct SlipConfig {
     pub lever_prior_m: f64,
     /// Prior 1-σ of k, degrees per m/s² (0: held).
     pub compliance_prior_deg_per_mps2: f64,
+    /// Where the reported slip angle is taken.
+    pub reference: SlipReference,
+    /// The point of `reference = "offset"`, m from the IMU in the vehicle frame.
+    pub reference_offset_m: [f64; 3],
 }
 
 impl Default for SlipConfig {
@@ -178,11 +182,22 @@ impl Default for SlipConfig {
             compliance_deg_per_mps2: 0.0,
             lever_prior_m: 1.0,
             compliance_prior_deg_per_mps2: 0.5,
+            reference: SlipReference::Imu,
+            reference_offset_m: [0.0; 3],
         }
     }
 }
 
 impl SlipConfig {
+    /// The slip angle's reference point from the IMU, vehicle frame, m.
+    pub fn reference_point(&self, model: &SlipModel) -> Vector3<f64> {
+        match self.reference {
+            SlipReference::Imu => Vector3::zeros(),
+            SlipReference::RearAxle => Vector3::new(-model.lever, 0.0, 0.0),
+            SlipReference::Offset => Vector3::from(self.reference_offset_m),
+        }
+    }
+
     /// The start values, in the state's units.
     pub fn start(&self) -> SlipModel {
         SlipModel {
@@ -198,6 +213,21 @@ impl SlipConfig {
             self.compliance_prior_deg_per_mps2.to_radians().powi(2),
         ]
     }
+}
+
+/// Where the slip angle is reported.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SlipReference {
+    /// The IMU's position (projected on the vehicle's axes: the vehicle frame).
+    #[default]
+    Imu,
+    /// The rear axle: d behind the IMU, d as the slip model has it (estimated or configured).
+    /// There β is the tyres' slip alone, k ω_z v.
+    RearAxle,
+    /// A point at `reference_offset_m` from the IMU in the vehicle frame (x forward, y left, z
+    /// up), m.
+    Offset,
 }
 
 /// Random walk of the slip model's (d, k): m per √s, rad per m/s² per √s.
@@ -753,29 +783,39 @@ impl Iekf {
         c.diagonal().map(|v| v.max(0.0).sqrt())
     }
 
-    /// The slip angle at the IMU, β = atan2(v_c,y, v_c,x) of the vehicle-frame velocity, and
-    /// its 1-σ from P, rad; NaN when the horizontal speed is below `min_speed`. Where y_lat
-    /// applies, v_c,y is the slip model's (ω_z (d + k v²)), so β is what d and k say; where
-    /// the detector says the vehicle slides, it is what the IMU integrates.
-    pub fn slip_angle(&self, min_speed: f64) -> (f64, f64) {
+    /// The slip angle β = atan2(v_y, v_x) of the vehicle-frame velocity at the configured
+    /// reference point ([`SlipConfig::reference`]), and its 1-σ from P, rad; NaN when the
+    /// horizontal speed there is below `min_speed`. `gyro` is the
+    /// current sample's rate (the velocity at another point than the IMU is v + ω × r). Where
+    /// y_lat applies, the IMU's v_y is the slip model's (ω_z (d + k v²)), so β is what d and k
+    /// say; where the detector says the vehicle slides, it is what the IMU integrates.
+    pub fn slip_angle(&self, min_speed: f64, gyro: &Vector3<f64>) -> (f64, f64) {
+        let reference = self.cfg.slip.reference;
         let v_b = self.x.imu_velocity();
         let rc = *self.x.mount.matrix();
-        let v_c = rc * v_b;
-        let speed2 = v_c.x * v_c.x + v_c.y * v_c.y;
+        let w_b = gyro - self.x.gyro_bias;
+        let w_c = rc * w_b;
+        let r = self.cfg.slip.reference_point(&self.x.slip);
+        let v = rc * v_b + w_c.cross(&r);
+        let speed2 = v.x * v.x + v.y * v.y;
         if !(speed2.is_finite() && speed2 > min_speed * min_speed) {
             return (f64::NAN, f64::NAN);
         }
-        // ∂β/∂v_c (x, y), then v_c's error: R̂_c Rᵀ on ξ_v, −R̂_c (v_b)× on δφ_c.
-        let g = nalgebra::RowVector3::new(-v_c.y, v_c.x, 0.0) / speed2;
-        let jv = g * rc * self.x.chi.rot.matrix().transpose();
-        let jm = -g * rc * skew(&v_b);
-        let pvv = self.p.fixed_view::<3, 3>(VEL, VEL);
-        let pvm = self.p.fixed_view::<3, 3>(VEL, MOUNT);
-        let pmm = self.p.fixed_view::<3, 3>(MOUNT, MOUNT);
-        let var = (jv * pvv * jv.transpose())[0]
-            + 2.0 * (jv * pvm * jm.transpose())[0]
-            + (jm * pmm * jm.transpose())[0];
-        (v_c.y.atan2(v_c.x), var.max(0.0).sqrt())
+        // ∂β/∂v, then v's error: R̂_c Rᵀ on ξ_v; −R̂_c (v_b)× and, through ω × r, (r)× R̂_c (ω_b)×
+        // on δφ_c; (r)× R̂_c on b_ω; ω × ∂r/∂d on d.
+        let g = nalgebra::RowVector3::new(-v.y, v.x, 0.0) / speed2;
+        let rx = skew(&r);
+        let mut j = SMatrix::<f64, 1, DIM>::zeros();
+        j.fixed_view_mut::<1, 3>(0, VEL)
+            .copy_from(&(g * rc * self.x.chi.rot.matrix().transpose()));
+        j.fixed_view_mut::<1, 3>(0, MOUNT)
+            .copy_from(&(g * (-rc * skew(&v_b) + rx * rc * skew(&w_b))));
+        j.fixed_view_mut::<1, 3>(0, BG).copy_from(&(g * rx * rc));
+        if let SlipReference::RearAxle = reference {
+            j[(0, LEVER)] = (g * w_c.cross(&-Vector3::x()))[0];
+        }
+        let var = (j * self.p * j.transpose())[0];
+        (v.y.atan2(v.x), var.max(0.0).sqrt())
     }
 
     /// 1-σ of the error-state components (sqrt of the diagonal of P).

@@ -357,3 +357,44 @@ fn reorthonormalise_repairs_drift() {
     assert!((m.transpose() * m - Matrix3::identity()).norm() < 1e-9);
     assert!((m - r.matrix()).norm() < 1e-3);
 }
+
+#[test]
+fn the_slip_angle_is_taken_at_the_configured_point() {
+    // 10 m/s forward in a left turn of 0.2 rad/s, the IMU 1.5 m ahead of the rear axle: the
+    // IMU moves sideways at 0.3 m/s, the rear axle not at all.
+    let rot = So3::exp(&Vector3::new(0.0, 0.0, 0.7));
+    let x = NavState {
+        chi: Se23::new(rot, rot * Vector3::new(10.0, 0.3, 0.0), Vector3::zeros()),
+        gyro_bias: Vector3::zeros(),
+        acc_bias: Vector3::zeros(),
+        mount: Rotation3::identity(),
+        slip: SlipModel {
+            lever: 1.5,
+            compliance: 0.0,
+        },
+    };
+    let gyro = Vector3::new(0.0, 0.0, 0.2);
+    let at = |reference: SlipReference, offset: [f64; 3]| {
+        let mut cfg = FilterConfig::default();
+        cfg.slip.reference = reference;
+        cfg.slip.reference_offset_m = offset;
+        Iekf::new(x, Cov::identity() * 1e-4, cfg).slip_angle(0.5, &gyro)
+    };
+    let (imu, s_imu) = at(SlipReference::Imu, [0.0; 3]);
+    assert!((imu - 0.3f64.atan2(10.0)).abs() < 1e-12, "{imu}");
+    let (rear, s_rear) = at(SlipReference::RearAxle, [0.0; 3]);
+    assert!(rear.abs() < 1e-12, "{rear}");
+    let (ahead, _) = at(SlipReference::Offset, [2.0, 0.0, 0.0]);
+    assert!((ahead - 0.7f64.atan2(10.0)).abs() < 1e-12, "{ahead}");
+    // σ: the velocity's 0.01 m/s over 10 m/s and the mounting's 0.01 rad of yaw (it turns
+    // the velocity); at the rear axle also d's 0.01 m times ω.
+    let want = 0.001f64.hypot(0.01);
+    assert!((s_imu - want).abs() < 2e-4, "{s_imu} vs {want}");
+    assert!(s_rear > s_imu, "{s_rear} vs {s_imu}");
+    // Too slow: no angle.
+    let mut slow = x;
+    slow.chi.v = rot * Vector3::new(0.2, 0.0, 0.0);
+    let (b, s) =
+        Iekf::new(slow, Cov::identity() * 1e-4, FilterConfig::default()).slip_angle(0.5, &gyro);
+    assert!(b.is_nan() && s.is_nan());
+}
