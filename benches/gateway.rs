@@ -55,7 +55,10 @@ fn bench(c: &mut Criterion) {
         let mut g = gateway(&db, kind);
         let mut i = 0usize;
         c.bench_function(
-            &format!("gateway/{kind:?}: 3 frames in, pipeline, 10 frames out, per sample"),
+            &format!(
+                "gateway/{kind:?}: 3 frames in, pipeline, {} frames out, per sample",
+                rinsw::can::codec::NAV_FRAMES
+            ),
             |b| {
                 b.iter(|| {
                     let (t, fs) = &frames[i % frames.len()];
