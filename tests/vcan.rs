@@ -634,6 +634,31 @@ fn is_root() -> bool {
         .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
 }
 
+/// Wait until `IF` is up and the daemon's input has not been lost again for a second, then
+/// give the listener (reopening every 20 ms) half a second more.
+fn settle_on_recreated_interface(daemon: &DaemonChild) {
+    let up = || {
+        Command::new("ip")
+            .args(["-o", "link", "show", "dev", IF])
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).contains(",UP"))
+            .unwrap_or(false)
+    };
+    let losses = || daemon.log_text().matches("input interface lost").count();
+    let start = Instant::now();
+    let mut last = (losses(), Instant::now());
+    while start.elapsed() < Duration::from_secs(60) {
+        let now = losses();
+        if now != last.0 {
+            last = (now, Instant::now());
+        } else if up() && last.1.elapsed() > Duration::from_secs(1) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+}
+
 fn ip(args: &[&str]) {
     let st = Command::new("ip").args(args).status().expect("ip");
     assert!(st.success(), "ip {args:?}");
@@ -670,7 +695,11 @@ fn interface_deleted_and_recreated_mid_run_is_reopened() {
         "the daemon did not reopen {IF}:\n{}",
         daemon.log_text()
     );
-    std::thread::sleep(Duration::from_millis(300)); // the listener reopens every 20 ms
+    // The new interface may still be coming up: the reader (and the listener) can open it
+    // while it is down and lose it again (seen in the VM: "Network is down" twice after the
+    // reopen, and the listener, still reopening, missed the first 12 cycles of the second
+    // half). Play only once it is up and the daemon has settled on it.
+    settle_on_recreated_interface(&daemon);
     played += play(&second).sent;
     assert_eq!(daemon.id(), pid);
     let run = finish(daemon, listener, &drive.frames, cold());
