@@ -292,12 +292,7 @@ pub struct TableRow {
 const SLIP_SCORED: (f64, f64) = (5.0, 5.0);
 
 fn row(seq: &Sequence, run: &Run, detector: DetectorKind, m: Metrics) -> TableRow {
-    let slip: Vec<(f64, f64, f64)> = run
-        .outputs
-        .iter()
-        .filter(|o| o.status == Status::Running)
-        .map(|o| (o.t, o.slip, o.sigma_slip))
-        .collect();
+    let slip = run.slip_series();
     TableRow {
         name: seq.name.to_string(),
         method: run.method.label().to_string(),

@@ -192,6 +192,16 @@ impl Run {
 }
 
 impl Run {
+    /// The slip angle and its 1-σ (rad) from the moment the filter runs, as
+    /// `eval::slip::score` reads them: (t, β, σ_β).
+    pub fn slip_series(&self) -> Vec<(f64, f64, f64)> {
+        self.outputs
+            .iter()
+            .filter(|o| o.status == Status::Running)
+            .map(|o| (o.t, o.slip, o.sigma_slip))
+            .collect()
+    }
+
     /// The estimated trajectory from the moment the filter runs.
     pub fn trajectory(&self) -> Vec<TrajPoint> {
         self.outputs

@@ -121,13 +121,7 @@ fn the_slip_feed_follows_the_truth_and_beats_always_zero() {
             &mut |_, _| {},
         )
         .expect("run");
-        let est: Vec<(f64, f64, f64)> = r
-            .outputs
-            .iter()
-            .filter(|o| o.status == Status::Running)
-            .map(|o| (o.t, o.slip, o.sigma_slip))
-            .collect();
-        let s = rinsw::eval::slip::score(&est, &seq.gt, 5.0, 5.0).expect("scored");
+        let s = rinsw::eval::slip::score(&r.slip_series(), &seq.gt, 5.0, 5.0).expect("scored");
         println!("{name}: {s:?}");
         // The truth has 0.8–1.0° of slip here; the paper's filter reports noise (RMSE 0.9–1.0°,
         // correlation −0.1–0.5).

@@ -24,7 +24,7 @@
 //! save replaces the bad file. A non-finite state (a diverged filter) is never written, so
 //! the last good state survives.
 
-use crate::nav::iekf::{Cov, FilterConfig, NavState, SlipModel, DIM, LEVER, MOUNT};
+use crate::nav::iekf::{Cov, FilterConfig, NavState, SlipModel, DIM, MOUNT};
 use crate::nav::lie::Se23;
 use crate::nav::still::RestSignature;
 use nalgebra::{Quaternion, Rotation3, UnitQuaternion, Vector3};
@@ -194,9 +194,7 @@ impl State {
             }
         }
         if self.slip.is_none() {
-            for (i, v) in filter.slip.prior_variances().into_iter().enumerate() {
-                p[(LEVER + i, LEVER + i)] = v;
-            }
+            crate::nav::init::set_slip_prior(&mut p, filter);
         }
         (x, p)
     }
@@ -378,6 +376,7 @@ pub fn load(path: &Path) -> Result<Option<State>, StateError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nav::iekf::LEVER;
     use nalgebra::Rotation3;
 
     /// A fresh directory under the system temp dir, removed on drop.

@@ -306,7 +306,7 @@ pub fn given_state(
 }
 
 /// The slip model's prior: (d, k) uncorrelated with the rest.
-fn set_slip_prior(p: &mut Cov, filter: &FilterConfig) {
+pub fn set_slip_prior(p: &mut Cov, filter: &FilterConfig) {
     for (i, v) in filter.slip.prior_variances().into_iter().enumerate() {
         p[(LEVER + i, LEVER + i)] = v;
     }
