@@ -333,7 +333,7 @@ impl Pipeline {
 
         Ok(match &self.filter {
             Some(f) => {
-                let slip = f.slip_angle(MIN_SLIP_SPEED, &s.gyro);
+                let slip = f.slip_angle(MIN_SLIP_SPEED, &s.gyro, z.lat);
                 NavOutput {
                     t: s.t,
                     status: Status::Running,

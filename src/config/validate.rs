@@ -158,6 +158,19 @@ pub(super) fn check(c: &Config) -> Vec<(String, String)> {
             ),
         );
     }
+    let slip = &c.pipeline.filter.slip;
+    for (key, value) in [
+        ("pipeline.filter.slip.lever_prior_m", slip.lever_prior_m),
+        (
+            "pipeline.filter.slip.compliance_prior_deg_per_mps2",
+            slip.compliance_prior_deg_per_mps2,
+        ),
+        ("pipeline.filter.slip.model_sigma_mps", slip.model_sigma_mps),
+    ] {
+        if !(value.is_finite() && value >= 0.0) {
+            v.bad(key, format!("must be a 1-sigma ≥ 0, got {value}"));
+        }
+    }
 
     if c.logging.filter.trim().is_empty() {
         v.bad(

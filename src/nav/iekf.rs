@@ -173,6 +173,11 @@ pub struct SlipConfig {
     pub reference: SlipReference,
     /// The point of `reference = "offset"`, m from the IMU in the vehicle frame.
     pub reference_offset_m: [f64; 3],
+    /// How far the true lateral velocity strays from the slip model while the detector says
+    /// the tyres grip, 1-σ, m/s: part of the reported slip angle's σ there (the profile's own
+    /// threshold is 0.1 m/s; KITTI's truth strays by 0.15–0.35° of β from the model, 0.05 m/s
+    /// at 10 m/s).
+    pub model_sigma_mps: f64,
 }
 
 impl Default for SlipConfig {
@@ -184,6 +189,7 @@ impl Default for SlipConfig {
             compliance_prior_deg_per_mps2: 0.5,
             reference: SlipReference::Imu,
             reference_offset_m: [0.0; 3],
+            model_sigma_mps: 0.05,
         }
     }
 }
@@ -786,35 +792,68 @@ impl Iekf {
     /// The slip angle β = atan2(v_y, v_x) of the vehicle-frame velocity at the configured
     /// reference point ([`SlipConfig::reference`]), and its 1-σ from P, rad; NaN when the
     /// horizontal speed there is below `min_speed`. `gyro` is the
-    /// current sample's rate (the velocity at another point than the IMU is v + ω × r). Where
-    /// y_lat applies, the IMU's v_y is the slip model's (ω_z (d + k v²)), so β is what d and k
-    /// say; where the detector says the vehicle slides, it is what the IMU integrates.
-    pub fn slip_angle(&self, min_speed: f64, gyro: &Vector3<f64>) -> (f64, f64) {
+    /// current sample's rate (the velocity at another point than the IMU is v + ω × r).
+    /// `no_slip`: y_lat applies at this sample (the detector says the tyres grip), and the
+    /// IMU's lateral velocity is taken from the slip model, ω_z (d + k v²), with its σ through
+    /// d, k, the gyro bias and the mounting: between its weak updates (N_lat) the state's own
+    /// v_y wanders by a few tenths of a degree of β, which is noise to a slip monitor. Where
+    /// the detector says the vehicle slides, β is the state's: what the IMU integrates.
+    pub fn slip_angle(&self, min_speed: f64, gyro: &Vector3<f64>, no_slip: bool) -> (f64, f64) {
         let reference = self.cfg.slip.reference;
         let v_b = self.x.imu_velocity();
         let rc = *self.x.mount.matrix();
         let w_b = gyro - self.x.gyro_bias;
         let w_c = rc * w_b;
         let r = self.cfg.slip.reference_point(&self.x.slip);
-        let v = rc * v_b + w_c.cross(&r);
+        // The IMU's velocity in the vehicle frame, and its error: R̂_c Rᵀ on ξ_v, −R̂_c (v_b)×
+        // on δφ_c.
+        let mut v_c = rc * v_b;
+        let mut j_v = SMatrix::<f64, 3, DIM>::zeros();
+        j_v.fixed_view_mut::<3, 3>(0, VEL)
+            .copy_from(&(rc * self.x.chi.rot.matrix().transpose()));
+        j_v.fixed_view_mut::<3, 3>(0, MOUNT)
+            .copy_from(&(-rc * skew(&v_b)));
+        if no_slip {
+            // The lateral velocity is the slip model's, ω_z (d + k v_x²): what y_lat asks for,
+            // without the lateral drift the inertial integration adds between its updates.
+            let (d, k) = (self.x.slip.lever, self.x.slip.compliance);
+            let arm = d + k * v_c.x * v_c.x;
+            v_c.y = w_c.z * arm;
+            let mut row = SMatrix::<f64, 1, DIM>::zeros();
+            // ω_c = R̂_c exp(δφ_c)(ω − b̂ − δb): −R̂_c (ω_b)× on δφ_c, −R̂_c on b_ω.
+            let wz_mount = (-rc * skew(&w_b)).row(2).into_owned();
+            let wz_bias = (-rc).row(2).into_owned();
+            row.fixed_view_mut::<1, 3>(0, MOUNT)
+                .copy_from(&(wz_mount * arm));
+            row.fixed_view_mut::<1, 3>(0, BG)
+                .copy_from(&(wz_bias * arm));
+            row += j_v.row(0) * (2.0 * k * v_c.x * w_c.z);
+            row[(0, LEVER)] = w_c.z;
+            row[(0, COMPLIANCE)] = w_c.z * v_c.x * v_c.x;
+            j_v.set_row(1, &row);
+        }
+        let v = v_c + w_c.cross(&r);
         let speed2 = v.x * v.x + v.y * v.y;
         if !(speed2.is_finite() && speed2 > min_speed * min_speed) {
             return (f64::NAN, f64::NAN);
         }
-        // ∂β/∂v, then v's error: R̂_c Rᵀ on ξ_v; −R̂_c (v_b)× and, through ω × r, (r)× R̂_c (ω_b)×
-        // on δφ_c; (r)× R̂_c on b_ω; ω × ∂r/∂d on d.
+        // ∂β/∂v, then ω × r's error: (r)× R̂_c (ω_b)× on δφ_c, (r)× R̂_c on b_ω, ω × ∂r/∂d on d.
         let g = nalgebra::RowVector3::new(-v.y, v.x, 0.0) / speed2;
         let rx = skew(&r);
-        let mut j = SMatrix::<f64, 1, DIM>::zeros();
-        j.fixed_view_mut::<1, 3>(0, VEL)
-            .copy_from(&(g * rc * self.x.chi.rot.matrix().transpose()));
-        j.fixed_view_mut::<1, 3>(0, MOUNT)
-            .copy_from(&(g * (-rc * skew(&v_b) + rx * rc * skew(&w_b))));
-        j.fixed_view_mut::<1, 3>(0, BG).copy_from(&(g * rx * rc));
+        let mut j = g * j_v;
+        let mut add = |at: usize, m: Matrix3<f64>| {
+            let cur = j.fixed_view::<1, 3>(0, at).into_owned();
+            j.fixed_view_mut::<1, 3>(0, at).copy_from(&(cur + g * m));
+        };
+        add(MOUNT, rx * rc * skew(&w_b));
+        add(BG, rx * rc);
         if let SlipReference::RearAxle = reference {
-            j[(0, LEVER)] = (g * w_c.cross(&-Vector3::x()))[0];
+            j[(0, LEVER)] += (g * w_c.cross(&-Vector3::x()))[0];
         }
-        let var = (j * self.p * j.transpose())[0];
+        let mut var = (j * self.p * j.transpose())[0];
+        if no_slip {
+            var += (g[1] * self.cfg.slip.model_sigma_mps).powi(2);
+        }
         (v.y.atan2(v.x), var.max(0.0).sqrt())
     }
 

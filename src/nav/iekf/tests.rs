@@ -378,7 +378,7 @@ fn the_slip_angle_is_taken_at_the_configured_point() {
         let mut cfg = FilterConfig::default();
         cfg.slip.reference = reference;
         cfg.slip.reference_offset_m = offset;
-        Iekf::new(x, Cov::identity() * 1e-4, cfg).slip_angle(0.5, &gyro)
+        Iekf::new(x, Cov::identity() * 1e-4, cfg).slip_angle(0.5, &gyro, false)
     };
     let (imu, s_imu) = at(SlipReference::Imu, [0.0; 3]);
     assert!((imu - 0.3f64.atan2(10.0)).abs() < 1e-12, "{imu}");
@@ -394,7 +394,46 @@ fn the_slip_angle_is_taken_at_the_configured_point() {
     // Too slow: no angle.
     let mut slow = x;
     slow.chi.v = rot * Vector3::new(0.2, 0.0, 0.0);
-    let (b, s) =
-        Iekf::new(slow, Cov::identity() * 1e-4, FilterConfig::default()).slip_angle(0.5, &gyro);
+    let (b, s) = Iekf::new(slow, Cov::identity() * 1e-4, FilterConfig::default())
+        .slip_angle(0.5, &gyro, false);
     assert!(b.is_nan() && s.is_nan());
+}
+
+#[test]
+fn where_the_tyres_grip_the_slip_angle_is_the_models_with_its_own_sigma() {
+    // The state says 0.5 m/s sideways; the slip model (d = 1.5 m, 0.2 rad/s) says 0.3.
+    let rot = So3::exp(&Vector3::new(0.0, 0.0, -0.4));
+    let x = NavState {
+        chi: Se23::new(rot, rot * Vector3::new(10.0, 0.5, 0.0), Vector3::zeros()),
+        gyro_bias: Vector3::zeros(),
+        acc_bias: Vector3::zeros(),
+        mount: Rotation3::identity(),
+        slip: SlipModel {
+            lever: 1.5,
+            compliance: 0.0,
+        },
+    };
+    let gyro = Vector3::new(0.0, 0.0, 0.2);
+    let cfg = FilterConfig::default();
+    // A tight P, k's tighter still (its σ goes in times ω v² = 20 m/s²).
+    let mut tight = Cov::identity() * 1e-6;
+    tight[(COMPLIANCE, COMPLIANCE)] = 1e-12;
+    let f = Iekf::new(x, tight, cfg);
+    let (sliding, s_sliding) = f.slip_angle(0.5, &gyro, false);
+    assert!((sliding - 0.5f64.atan2(10.0)).abs() < 1e-12);
+    let (grip, s_grip) = f.slip_angle(0.5, &gyro, true);
+    assert!((grip - 0.3f64.atan2(10.0)).abs() < 1e-12, "{grip}");
+    // σ: the model's own spread over the speed dominates a tight P.
+    let model = cfg.slip.model_sigma_mps * 10.0 / (100.0 + 0.09);
+    assert!(
+        s_grip >= model && s_grip < 1.1 * model,
+        "{s_grip} vs {model}"
+    );
+    assert!(s_sliding < 0.5 * model, "{s_sliding}");
+    // d's σ enters through ω: 0.1 m of d is 0.02 m/s of v_y, 0.002 rad of β.
+    let mut p = tight;
+    p[(LEVER, LEVER)] = 0.01;
+    let (_, s_d) = Iekf::new(x, p, cfg).slip_angle(0.5, &gyro, true);
+    let want = (s_grip * s_grip + 0.002f64.powi(2)).sqrt();
+    assert!((s_d - want).abs() < 0.01 * want, "{s_d} vs {want}");
 }
