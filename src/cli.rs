@@ -288,8 +288,19 @@ pub struct TableRow {
     pub metrics: Metrics,
 }
 
-/// Where the slip angle is scored: faster than this (m/s), |β| below this (degrees).
+/// Where the slip angle is scored: faster than this (m/s), |β| below this (degrees) on a
+/// recorded drive, whose truth has glitches beyond it, and below the second bound on a
+/// simulated one, whose truth is exact (its handling drive slides to 10°).
 const SLIP_SCORED: (f64, f64) = (5.0, 5.0);
+const SLIP_SCORED_SIM_DEG: f64 = 20.0;
+
+fn slip_cap_deg(seq: &Sequence) -> f64 {
+    if seq.source == "sim" {
+        SLIP_SCORED_SIM_DEG
+    } else {
+        SLIP_SCORED.1
+    }
+}
 
 fn row(seq: &Sequence, run: &Run, detector: DetectorKind, m: Metrics) -> TableRow {
     let slip = run.slip_series();
@@ -307,7 +318,7 @@ fn row(seq: &Sequence, run: &Run, detector: DetectorKind, m: Metrics) -> TableRo
         mounting_rpy_deg: final_mounting(run).map(|m| m.0),
         mounting_sigma_deg: final_mounting(run).map(|m| m.1),
         slip: (run.method == Method::RinsW)
-            .then(|| eval::slip::score(&slip, &seq.gt, SLIP_SCORED.0, SLIP_SCORED.1))
+            .then(|| eval::slip::score(&slip, &seq.gt, SLIP_SCORED.0, slip_cap_deg(seq)))
             .flatten(),
         metrics: m,
     }
@@ -440,8 +451,8 @@ fn format_slip_table(rows: &[TableRow]) -> String {
         return String::new();
     }
     let mut out = format!(
-        "Slip angle against the truth's (speed > {} m/s, |beta| < {} deg): RMSE, always-0 RMSE, truth sd (deg), correlation, share outside 3 sigma, NEES\n",
-        SLIP_SCORED.0, SLIP_SCORED.1
+        "Slip angle against the truth's (speed > {} m/s, |beta| < {} deg, {} on simulated drives): RMSE, always-0 RMSE, truth sd (deg), correlation, share outside 3 sigma, NEES\n",
+        SLIP_SCORED.0, SLIP_SCORED.1, SLIP_SCORED_SIM_DEG
     );
     let line = |name: &str, s: &SlipScore| {
         format!(
@@ -744,28 +755,45 @@ fn write_samples_csv(path: &Path, outputs: &[NavOutput]) -> Result<()> {
 }
 
 /// The demo's car: an MTi-300-class IMU in a vehicle that vibrates like the NUANCE car
-/// (measured from its VN-100 drives), mounted square.
-pub fn demo_imu() -> crate::sim::ImuModel {
+/// (measured from its VN-100 drives), mounted a little crooked: roll, pitch and yaw drawn
+/// from `seed`, each up to [`DEMO_MOUNT_DEG`].
+pub fn demo_imu(seed: u64) -> crate::sim::ImuModel {
     crate::sim::ImuModel {
         vibration: crate::sim::VibrationSpec::builtin(DEMO_CAR),
+        mounting: crate::sim::drawn_mounting(seed, DEMO_MOUNT_DEG),
         ..crate::sim::ImuModel::clean(crate::sim::ImuErrors::mti300())
     }
 }
 
 /// The measured source whose vibration the demo's car has.
 pub const DEMO_CAR: &str = "vn100";
+/// Largest mounting error of the demo's IMU per axis, degrees.
+pub const DEMO_MOUNT_DEG: f64 = 3.0;
+
+/// "roll / pitch / yaw" of a mounting, degrees.
+fn rpy_text(r: &nalgebra::Rotation3<f64>) -> String {
+    let (roll, pitch, yaw) = r.euler_angles();
+    format!(
+        "{:.2} / {:.2} / {:.2} deg",
+        roll.to_degrees(),
+        pitch.to_degrees(),
+        yaw.to_degrees()
+    )
+}
 
 fn demo(a: DemoArgs) -> Result<()> {
     let scenario = crate::sim::urban_drive(a.duration, a.seed)?;
-    let drive = crate::sim::simulate_imu(&scenario, 100.0, &demo_imu(), a.seed)?;
+    let imu = demo_imu(a.seed);
+    let drive = crate::sim::simulate_imu(&scenario, 100.0, &imu, a.seed)?;
     let seq_dir = a.out.join("sim_urban");
     let mut seq = drive.to_sequence("sim_urban");
     seq.source = "sim".into();
     dataset::csv_format::write(&seq_dir, &seq)?;
     println!(
-        "simulated a {:.0} s urban drive ({} samples, MTi-300-class IMU errors, the vibration of the {DEMO_CAR} car) into {}",
+        "simulated a {:.0} s urban drive ({} samples, MTi-300-class IMU errors, the vibration of the {DEMO_CAR} car, IMU mounted off by {}) into {}",
         a.duration,
         seq.imu.len(),
+        rpy_text(&imu.mounting),
         seq_dir.display()
     );
     // Offline: Table I for pure integration and RINS-W with the simulator's true profiles.
@@ -780,7 +808,49 @@ fn demo(a: DemoArgs) -> Result<()> {
         mount_imu: None,
     })?;
     println!("plot: {}", a.out.join("sim_urban.png").display());
-    demo_through_can(&a, &drive, &seq)
+    demo_through_can(&a, &drive, &seq)?;
+    demo_handling(&a)
+}
+
+/// The slip feed where it matters: the handling drive (brush tyres, bends up to the friction
+/// limit, a circle, a drift) with the oracle's profiles and with the daemon's detector.
+fn demo_handling(a: &DemoArgs) -> Result<()> {
+    let tyres = crate::sim::Tyres::default();
+    let scenario = crate::sim::handling_drive(tyres, a.seed)?;
+    // Its own IMU mounting: another car, or the same IMU mounted again.
+    let imu = demo_imu(a.seed ^ 0x4841_4e44);
+    let drive = crate::sim::simulate_imu(&scenario, 100.0, &imu, a.seed)?;
+    let seq_dir = a.out.join("sim_handling");
+    let seq = drive.to_sequence("sim_handling");
+    dataset::csv_format::write(&seq_dir, &seq)?;
+    let peak = drive
+        .truth
+        .iter()
+        .map(|s| s.rot.inverse() * s.v)
+        .filter(|v| v.x > 1.0)
+        .map(|v| v.y.atan2(v.x).to_degrees().abs())
+        .fold(0.0, f64::max);
+    println!(
+        "simulated a {:.0} s handling drive (brush tyres mu {}, bends up to {:.0} % of mu g, a circle, a drift; |beta| up to {peak:.1} deg; IMU mounted off by {}) into {}",
+        scenario.duration(),
+        tyres.mu,
+        100.0 * crate::sim::handling::BEND_GRIP[crate::sim::handling::BEND_GRIP.len() - 1],
+        rpy_text(&imu.mounting),
+        seq_dir.display()
+    );
+    for detector in [DetectorKind::Oracle, a.detector] {
+        eval_cmd(EvalArgs {
+            sequences: vec![seq_dir.clone()],
+            run: RunOptions {
+                init: InitChoice::Stop,
+                ..RunOptions::with_detector(detector)
+            },
+            json: false,
+            plots: None,
+            mount_imu: None,
+        })?;
+    }
+    Ok(())
 }
 
 /// The product path: the drive as IMU CAN frames (dbc/rinsw.dbc) through the daemon loop
@@ -829,10 +899,13 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
     let mut dec = NavDecoder::new(&db)?;
     let mut traj = Vec::new();
     let mut zv = Vec::new();
+    let mut slips = Vec::new();
     let mut out = LogReader::open(&output, Policy::Strict)?;
     while let Some(r) = out.next_record()? {
         if let Some(rec) = dec.push(&r.frame) {
             zv.push((rec.t, rec.flags.vel));
+            let slip = rec.slip_deg.map_or(f64::NAN, f64::to_radians);
+            slips.push((rec.t, slip, rec.sigma_slip_deg.to_radians()));
             if rec.running {
                 let (roll, pitch, yaw) = rec.roll_pitch_yaw();
                 let q = nalgebra::UnitQuaternion::from_euler_angles(roll, pitch, yaw);
@@ -860,6 +933,19 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
             m.m_ate_m, m.aligned_m_ate_m, m.final_error_m, m.distance_m
         ),
         None => println!("RINS-W via CAN: no output to score"),
+    }
+    match eval::slip::score(&slips, &seq.gt, SLIP_SCORED.0, slip_cap_deg(seq)) {
+        Some(s) => println!(
+            "slip angle via CAN (NavSlip): RMSE {:.2} deg (always 0: {:.2}), correlation {:.2}, {:.1} % outside 3 sigma, NEES {:.2} over {} samples faster than {} m/s",
+            s.rmse_deg,
+            s.zero_rmse_deg,
+            s.correlation,
+            100.0 * s.outside_3_sigma,
+            s.nees,
+            s.n,
+            SLIP_SCORED.0
+        ),
+        None => println!("slip angle via CAN: too few valid samples to score"),
     }
     // What the detector made of the drive's stops, from the flags on CAN.
     let truth_at = |t: f64| {

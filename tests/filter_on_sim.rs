@@ -112,9 +112,10 @@ fn nees(x: &NavState, truth: &NavState, p: &Cov) -> f64 {
     e.dot(&chol.solve(&e))
 }
 
-#[test]
-fn monte_carlo_nees_is_inside_the_95_percent_band() {
-    // IMU errors drawn from exactly the filter's noise model (per-sample σ at 100 Hz).
+/// IMU errors drawn from exactly the filter's noise model (per-sample σ at 100 Hz), and the
+/// filter with that Q; the zero-velocity and zero-rate pseudo-measurements are exact in the
+/// simulation, up to the IMU noise they contain.
+fn matched_filter() -> (ProcessNoise, FilterConfig) {
     let q = ProcessNoise {
         gyro: 2e-3,
         acc: 2e-2,
@@ -122,7 +123,6 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
         acc_bias: 2e-3,
         dt_ref: 0.01,
     };
-    // The pseudo-measurements are exact here, up to the IMU noise they contain.
     let cfg = FilterConfig {
         process: q,
         measurement: MeasurementNoise {
@@ -134,6 +134,24 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
         mounting: MountingConfig::default(),
         slip: SlipConfig::default(),
     };
+    (q, cfg)
+}
+
+/// IMU errors from the filter's Q, starting from the biases in `b0` (an error-state vector).
+fn matched_errors(q: &ProcessNoise, b0: &SVector<f64, DIM>) -> ImuErrors {
+    ImuErrors {
+        sigma_gyro: q.gyro,
+        sigma_acc: q.acc,
+        sigma_gyro_bias_rw: q.gyro_bias,
+        sigma_acc_bias_rw: q.acc_bias,
+        gyro_bias0: b0.fixed_rows::<3>(BG).into_owned(),
+        acc_bias0: b0.fixed_rows::<3>(BA).into_owned(),
+    }
+}
+
+#[test]
+fn monte_carlo_nees_is_inside_the_95_percent_band() {
+    let (q, cfg) = matched_filter();
     // The last five: the mounting's error and the slip model's (no lat/up update here, so
     // they keep their prior).
     let p0_diag = [
@@ -152,14 +170,7 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
         // The simulated IMU starts with biases drawn from P0 too.
         let b0: SVector<f64, DIM> =
             l0 * SVector::<f64, DIM>::from_fn(|_, _| StandardNormal.sample(&mut rng));
-        let errors = ImuErrors {
-            sigma_gyro: q.gyro,
-            sigma_acc: q.acc,
-            sigma_gyro_bias_rw: q.gyro_bias,
-            sigma_acc_bias_rw: q.acc_bias,
-            gyro_bias0: b0.fixed_rows::<3>(BG).into_owned(),
-            acc_bias0: b0.fixed_rows::<3>(BA).into_owned(),
-        };
+        let errors = matched_errors(&q, &b0);
         let drive = simulate(&scenario, 100.0, &errors, 1000 + r).expect("simulation");
         // Initial estimate: the truth moved by an error drawn from P0 (biases start at zero).
         let e0: SVector<f64, DIM> =
@@ -206,6 +217,162 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
     assert!(
         outside <= 2,
         "{outside} of {} checkpoints outside the band: {means:?}",
+        means.len()
+    );
+}
+
+/// The slip angle's σ where the slip is real: on the simulator's handling drive (brush
+/// tyres, bends to 92 % of the friction limit, a circle, a drift to 8–10°), with an IMU whose
+/// errors follow the filter's own Q and the truth's profiles as flags, the mean of
+/// (β error / σ_β)² over Monte-Carlo runs is never above the 95 % χ² band (σ_β is not
+/// over-confident) and at most 10× below 1. Measured: 0.22 over the drive, below the band's
+/// 0.48: where the tyres grip, β is the slip model's and its σ carries the truth's spread about
+/// the model as one constant (0.043 m/s here), while the real spread is near zero on straights
+/// and grows with the lateral acceleration; σ_β is about 2× conservative (0.47 with β taken
+/// from the state everywhere).
+#[test]
+fn monte_carlo_slip_sigma_on_the_handling_drive_is_not_overconfident() {
+    use rinsw::sim::{handling_drive, Tyres};
+    let (q, cfg) = matched_filter();
+    let tyres = Tyres::default();
+    // The truth's slip model, linearised (sim::tyre): d = b, k = −1/(g c).
+    let true_slip = SlipModel {
+        lever: tyres.imu_ahead_of_rear_axle_m,
+        compliance: -1.0 / (9.80665 * tyres.stiffness_per_load),
+    };
+    let p0_diag = [
+        1e-4,
+        1e-4,
+        4e-4,
+        1e-2,
+        1e-2,
+        1e-2,
+        1e-2,
+        1e-2,
+        1e-2,
+        1e-6,
+        1e-6,
+        1e-6,
+        1e-4,
+        1e-4,
+        1e-4,
+        3e-3,
+        3e-3,
+        3e-3,
+        1.0,
+        (0.5f64.to_radians()).powi(2),
+    ];
+    let p0 = Cov::from_diagonal(&SVector::<f64, DIM>::from_column_slice(&p0_diag));
+    let l0 = p0.cholesky().expect("P0").l();
+    let scenario = handling_drive(tyres, 5).expect("scenario");
+    // How far the truth strays from the linear slip model where the tyres grip (the brush
+    // tyre is not linear): the filter's `model_sigma_mps`, measured rather than assumed.
+    let clean = simulate(&scenario, 100.0, &ImuErrors::none(), 1).expect("simulation");
+    let residuals: Vec<f64> = clean
+        .truth
+        .iter()
+        .zip(&clean.imu_clean)
+        .filter_map(|(s, u)| {
+            let vb = s.rot.inverse() * s.v;
+            let model = u.gyro.z * (true_slip.lever + true_slip.compliance * vb.x * vb.x);
+            (s.flags.lat && vb.x > 5.0).then_some(vb.y - model)
+        })
+        .collect();
+    let spread = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len() as f64).sqrt();
+    let cfg = FilterConfig {
+        slip: SlipConfig {
+            model_sigma_mps: spread,
+            ..cfg.slip
+        },
+        ..cfg
+    };
+    let runs = 20;
+    // One checkpoint a second where the car is faster than 5 m/s (the slip is defined).
+    let mut checkpoints: Vec<usize> = Vec::new();
+    let mut sum: Vec<f64> = Vec::new();
+    let mut peak: f64 = 0.0;
+    for r in 0..runs {
+        let mut rng = StdRng::seed_from_u64(300 + r);
+        let b0: SVector<f64, DIM> =
+            l0 * SVector::<f64, DIM>::from_fn(|_, _| StandardNormal.sample(&mut rng));
+        let errors = matched_errors(&q, &b0);
+        let drive = simulate(&scenario, 100.0, &errors, 3000 + r).expect("simulation");
+        if r == 0 {
+            checkpoints = (100..drive.truth.len())
+                .step_by(100)
+                .filter(|&n| (drive.truth[n].rot.inverse() * drive.truth[n].v).x > 5.0)
+                .collect();
+            sum = vec![0.0; checkpoints.len()];
+        }
+        let e0: SVector<f64, DIM> =
+            l0 * SVector::<f64, DIM>::from_fn(|_, _| StandardNormal.sample(&mut rng));
+        let t0 = truth_state(&drive.truth[0]);
+        let xi: Tangent9 = e0.fixed_rows::<9>(0).into_owned();
+        let x0 = NavState {
+            chi: Se23::exp(&-xi).compose(&t0.chi),
+            gyro_bias: Vector3::zeros(),
+            acc_bias: Vector3::zeros(),
+            mount: So3::exp(&-e0.fixed_rows::<3>(MOUNT).into_owned()),
+            slip: SlipModel {
+                lever: true_slip.lever - e0[LEVER],
+                compliance: true_slip.compliance - e0[COMPLIANCE],
+            },
+        };
+        let mut filter = Iekf::new(x0, p0, cfg);
+        for n in 1..drive.truth.len() {
+            let (prev, cur) = (&drive.imu[n - 1], &drive.imu[n]);
+            // The truth's lateral and vertical profiles over the samples the update reads.
+            let window = &drive.truth[n - 1..(n + 2).min(drive.truth.len())];
+            let z = MotionFlags {
+                lat: window.iter().all(|s| s.flags.lat),
+                up: window.iter().all(|s| s.flags.up),
+                ..exact_flags(&drive, n)
+            };
+            let (g_prev, g_cur) = (
+                ImuInput {
+                    gyro: prev.gyro,
+                    acc: prev.acc,
+                },
+                ImuInput {
+                    gyro: cur.gyro,
+                    acc: cur.acc,
+                },
+            );
+            filter.propagate(&g_prev, cur.t - prev.t, z);
+            filter.update(&g_cur, z);
+            if let Some(k) = checkpoints.iter().position(|&c| c == n) {
+                let vb = drive.truth[n].rot.inverse() * drive.truth[n].v;
+                let truth = vb.y.atan2(vb.x);
+                peak = peak.max(truth.abs());
+                let (beta, sigma) = filter.slip_angle(5.0, &cur.gyro, z.lat);
+                sum[k] += ((beta - truth) / sigma).powi(2);
+            }
+        }
+    }
+    assert!(
+        peak.to_degrees() > 7.0,
+        "the drive must slide (peak |β| {:.1}°)",
+        peak.to_degrees()
+    );
+    let dof = runs as f64;
+    let chi2 = |z: f64| dof * (1.0 - 2.0 / (9.0 * dof) + z * (2.0 / (9.0 * dof)).sqrt()).powi(3);
+    let (lo, hi) = (chi2(-1.96) / dof, chi2(1.96) / dof);
+    let means: Vec<f64> = sum.iter().map(|s| s / dof).collect();
+    let overall = means.iter().sum::<f64>() / means.len() as f64;
+    let below = means.iter().filter(|&&m| m < lo).count();
+    let above = means.iter().filter(|&&m| m > hi).count();
+    println!(
+        "slip NEES at {} checkpoints: mean {overall:.2}, {below} below and {above} above the 95 % band {lo:.2} … {hi:.2} (peak |β| {:.1}°; the truth strays from the slip model by {spread:.3} m/s where it grips)",
+        means.len(),
+        peak.to_degrees()
+    );
+    assert!(
+        overall > 0.1 && overall < hi,
+        "time-averaged slip NEES {overall:.2}: outside 0.1 … {hi:.2}"
+    );
+    assert!(
+        above * 20 <= means.len(),
+        "{above} of {} checkpoints above the band (σ_β over-confident): {means:?}",
         means.len()
     );
 }

@@ -65,6 +65,16 @@ impl ScenarioBuilder {
         self.segment(Segment::Turn { angle, radius })
     }
 
+    /// A turn like [`Self::turn`] in which the body slip angle gains `slip` rad on the way
+    /// (see [`Segment::Drift`]).
+    pub fn drift(self, angle: f64, radius: f64, slip: f64) -> Self {
+        self.segment(Segment::Drift {
+            angle,
+            radius,
+            slip,
+        })
+    }
+
     pub fn slope(self, grade: f64, duration: f64) -> Self {
         self.segment(Segment::Slope { grade, duration })
     }

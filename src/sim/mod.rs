@@ -12,11 +12,13 @@
 //! then added per sample with the paper's model ([`ImuErrors`]).
 
 mod builder;
+pub mod handling;
 mod imu_errors;
 mod profile;
 mod road;
 mod scenario;
 pub mod training;
+pub mod tyre;
 mod urban;
 pub mod vibration;
 
@@ -26,9 +28,11 @@ mod tests;
 mod tests_profiles;
 
 pub use builder::ScenarioBuilder;
+pub use handling::handling_drive;
 pub use imu_errors::ImuErrors;
 pub use road::Motion;
 pub use scenario::{Scenario, ScenarioError, Segment, VehicleParams};
+pub use tyre::Tyres;
 pub use urban::urban_drive;
 pub use vibration::{SpectraTable, VibrationSpec};
 
@@ -130,6 +134,23 @@ impl ImuModel {
             mounting: Rotation3::identity(),
         }
     }
+}
+
+/// A mounting rotation (vehicle ← IMU) drawn from `seed`: roll, pitch and yaw each uniform in
+/// ±`max_deg`, applied as Rz(yaw)·Ry(pitch)·Rx(roll).
+pub fn drawn_mounting(seed: u64, max_deg: f64) -> Rotation3<f64> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x004d_4f55_4e54);
+    let m = max_deg.abs().to_radians();
+    let mut angle = || {
+        if m > 0.0 {
+            rng.random_range(-m..=m)
+        } else {
+            0.0
+        }
+    };
+    let (roll, pitch, yaw) = (angle(), angle(), angle());
+    Rotation3::from_euler_angles(roll, pitch, yaw)
 }
 
 /// Simulate `scenario` sampled at `rate_hz` (t_n = n / rate_hz, n = 0.. while t_n < duration),

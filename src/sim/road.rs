@@ -14,6 +14,8 @@ const STOP_END_DECEL_RATIO: f64 = 1.0;
 const TURN_RAMP_S: f64 = 1.5;
 /// Highest speed a scenario may ask for, m/s (250 km/h).
 const MAX_SPEED: f64 = 70.0;
+/// Largest drift slip a scenario may ask for, rad (20°).
+const MAX_DRIFT: f64 = 0.349;
 
 /// Turn duration and curvature-ramp duration: the arc at full curvature takes angle·R/s, each
 /// ramp adds half its length.
@@ -47,8 +49,9 @@ enum PieceKind {
     Speed { s1: f64 },
     /// Speed s0 → 0 by the stopping law.
     Brake { law: StopLaw },
-    /// Signed peak curvature (1/m) and ramp duration.
-    Turn { kappa: f64, ramp: f64 },
+    /// Signed peak curvature (1/m), ramp duration, and the drift's extra slip (rad, 0 for a
+    /// plain turn).
+    Turn { kappa: f64, ramp: f64, drift: f64 },
     /// Grade angle gamma0 → gamma1 by smootherstep.
     Slope { gamma1: f64 },
     Bump {
@@ -88,6 +91,8 @@ pub(super) struct Road {
     bump_pitch: f64,
     /// Residual pitch oscillation after the last stop, rad.
     rock: f64,
+    /// A drift's slip on top of the tyres', rad: the body yaws by −drift off the path.
+    drift: f64,
 }
 
 /// Check the segments against each other (stops at rest, turns while moving, finite
@@ -181,16 +186,24 @@ fn compile_segment(
                 _ => PieceKind::Speed { s1: to },
             }
         }
-        Segment::Turn { angle, radius } => {
+        Segment::Turn { angle, radius } | Segment::Drift { angle, radius, .. } => {
             positive("radius", radius)?;
             if !(angle.is_finite() && angle != 0.0 && angle.abs() <= 4.0 * std::f64::consts::PI) {
                 return Err(bad("angle", "non-zero, at most 4π rad", angle));
+            }
+            let drift = match *seg {
+                Segment::Drift { slip, .. } => slip,
+                _ => 0.0,
+            };
+            if !(drift.is_finite() && drift.abs() <= MAX_DRIFT) {
+                return Err(bad("slip", "at most 20° (0.349 rad)", drift));
             }
             moving()?;
             let (_, ramp) = turn_timing(angle, radius, s0);
             PieceKind::Turn {
                 kappa: angle.signum() / radius,
                 ramp,
+                drift,
             }
         }
         Segment::Slope { grade, duration } => {
@@ -281,7 +294,7 @@ impl Piece {
                 r.s = p.s0 * (1.0 - law.h(u));
                 r.a_long = -p.s0 * law.h_d(u) / len;
             }
-            PieceKind::Turn { kappa, ramp } => {
+            PieceKind::Turn { kappa, ramp, drift } => {
                 let tau = tau.clamp(0.0, len);
                 let (w, area) = if tau < ramp {
                     (
@@ -299,6 +312,11 @@ impl Piece {
                 };
                 r.kappa = kappa * w;
                 r.psi = p.psi0 + p.s0 * kappa * area;
+                // Up over the first third, held, down over the last: C2 at both ends.
+                let third = len / 3.0;
+                r.drift = drift
+                    * profile::smootherstep(tau / third)
+                    * profile::smootherstep((len - tau) / third);
             }
             PieceKind::Slope { gamma1 } => {
                 r.gamma = p.gamma0 + (gamma1 - p.gamma0) * profile::smootherstep(u);
@@ -339,11 +357,17 @@ pub(super) fn motion_at(pieces: &[Piece], vehicle: &VehicleParams, t: f64) -> Mo
 /// Turn the road state into the body attitude and the IMU's world velocity.
 fn body_motion(r: &Road, veh: &VehicleParams) -> Motion {
     let a_lat = r.s * r.s * r.kappa;
-    let beta = -veh.slip_gain * a_lat;
+    let tyre_slip = match &veh.tyres {
+        Some(t) => t.imu_slip(r.s, r.kappa),
+        None => -veh.slip_gain * a_lat,
+    };
+    // A drift turns the body off the path by −drift; the velocity keeps the path's direction
+    // (the road's heading plus the tyres' slip), so the body sees β = tyre slip + drift.
+    let beta = tyre_slip;
     let roll = veh.roll_gain * a_lat;
     let pitch = r.gamma + veh.pitch_gain * r.a_long + r.rock + r.bump_pitch;
     // Rotation about body y (left) by +θ lowers the nose, hence the minus signs.
-    let rot = Rotation3::from_euler_angles(roll, -pitch, r.psi);
+    let rot = Rotation3::from_euler_angles(roll, -pitch, r.psi - r.drift);
     let road = Rotation3::from_euler_angles(0.0, -r.gamma, r.psi);
     let v = road * Vector3::new(r.s * beta.cos(), r.s * beta.sin(), 0.0)
         + Vector3::new(0.0, 0.0, r.heave);

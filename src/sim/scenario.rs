@@ -10,6 +10,7 @@
 
 use super::builder::ScenarioBuilder;
 use super::road::{self, Motion, Piece};
+use super::tyre::Tyres;
 use serde::{Deserialize, Serialize};
 
 /// One stretch of a drive. Speeds in m/s, durations in s, angles in rad, lengths in m.
@@ -26,6 +27,12 @@ pub enum Segment {
     /// Turn by `angle` (positive = left, yaw increasing) on an arc of `radius` at the current
     /// speed, with smooth curvature ramps at entry and exit.
     Turn { angle: f64, radius: f64 },
+    /// A [`Segment::Turn`] in which the rear steps out and is caught: the body slip angle gains
+    /// `slip` (rad, signed as β: negative turning left is oversteer) on top of the tyres' own,
+    /// rising over the first third of the turn, held, and gone by its end. The path is the
+    /// turn's; the body yaws the more. A drift is not a steady state of the tyre model
+    /// ([`super::tyre`]), so its slip is prescribed; |slip| ≤ 20°.
+    Drift { angle: f64, radius: f64, slip: f64 },
     /// Change the road grade (rise/run, 0.05 = 5 % uphill) to `grade` over `duration`; the new
     /// grade then holds.
     Slope { grade: f64, duration: f64 },
@@ -42,7 +49,9 @@ impl Segment {
             | Segment::Cruise { duration }
             | Segment::Accelerate { duration, .. }
             | Segment::Slope { duration, .. } => duration,
-            Segment::Turn { angle, radius } => road::turn_timing(angle, radius, speed).0,
+            Segment::Turn { angle, radius } | Segment::Drift { angle, radius, .. } => {
+                road::turn_timing(angle, radius, speed).0
+            }
             Segment::Bump { length, .. } => (length + vehicle.wheelbase) / speed,
         }
     }
@@ -60,8 +69,8 @@ impl Segment {
 /// small body angles and to the slip of the velocity vector.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct VehicleParams {
-    /// Slip angle per lateral acceleration, rad/(m/s²): β = −k·a_lat, the velocity pointing
-    /// slightly outside the heading in a turn. Default 0.2 °/(m/s²): 0.6° at 3 m/s², so
+    /// Slip angle per lateral acceleration, rad/(m/s²), when `tyres` is `None`: β = −k·a_lat,
+    /// the velocity pointing slightly outside the heading in a turn. Default 0.2 °/(m/s²): 0.6° at 3 m/s², so
     /// |v_lat| > 0.1 m/s (z^LAT = 0) only in brisk turns, speed × a_lat > 29 m²/s³ (e.g. 10 m/s
     /// at 3 m/s²): fast bends and quick junction turns, not slow ones.
     pub slip_gain: f64,
@@ -79,6 +88,10 @@ pub struct VehicleParams {
     pub rock_freq_hz: f64,
     /// Decay time constant of that oscillation, s: |ω| < 0.005 rad/s (z^ANG) after ~1.5 s.
     pub rock_decay_s: f64,
+    /// The slip from a brush tyre model and the IMU's place ahead of the rear axle
+    /// ([`super::tyre`]) instead of `slip_gain`: for handling drives up to the friction limit.
+    #[serde(default)]
+    pub tyres: Option<Tyres>,
 }
 
 impl Default for VehicleParams {
@@ -91,6 +104,7 @@ impl Default for VehicleParams {
             wheelbase: 2.7,
             rock_freq_hz: 1.5,
             rock_decay_s: 0.6,
+            tyres: None,
         }
     }
 }
@@ -223,6 +237,13 @@ fn check_vehicle(v: &VehicleParams) -> Result<(), ScenarioError> {
                 value,
             });
         }
+    }
+    if let Some((what, value)) = v.tyres.as_ref().and_then(Tyres::invalid) {
+        return Err(ScenarioError::BadValue {
+            what,
+            expected: "finite (stiffness and μ > 0, the IMU within 10 m of the axle)",
+            value,
+        });
     }
     Ok(())
 }

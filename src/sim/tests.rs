@@ -30,6 +30,30 @@ pub(super) fn rot_err(a: &Rotation3<f64>, b: &Rotation3<f64>) -> f64 {
     crate::nav::lie::So3::log(&(a.inverse() * b)).norm()
 }
 
+/// Largest error of one propagation step from each true state to the next (attitude, rad;
+/// velocity, m/s; position, m), with the drive's own IMU.
+pub(super) fn max_step_error(drive: &SimDrive) -> f64 {
+    let mut step_err: f64 = 0.0;
+    for (k, imu) in drive.imu.iter().enumerate().take(drive.imu.len() - 1) {
+        let (a, b) = (&drive.truth[k], &drive.truth[k + 1]);
+        let (rot, v, p) = propagate(&a.rot, &a.v, &a.p, imu, b.t - a.t);
+        step_err = step_err
+            .max(rot_err(&rot, &b.rot))
+            .max((v - b.v).norm())
+            .max((p - b.p).norm());
+    }
+    step_err
+}
+
+/// Largest change of the true rate between consecutive samples, rad/s.
+pub(super) fn max_gyro_jump(drive: &SimDrive) -> f64 {
+    drive
+        .imu_clean
+        .windows(2)
+        .map(|w| (w[1].gyro - w[0].gyro).norm())
+        .fold(0.0, f64::max)
+}
+
 pub(super) fn xyz(v: Vector3<f64>) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
@@ -65,15 +89,7 @@ fn noise_free_imu_reproduces_the_truth_over_ten_minutes() {
     assert_eq!(drive.truth.len(), 60_000);
 
     // One step from each true state lands on the next true state.
-    let mut step_err: f64 = 0.0;
-    for (k, imu) in drive.imu.iter().enumerate().take(drive.imu.len() - 1) {
-        let (a, b) = (&drive.truth[k], &drive.truth[k + 1]);
-        let (rot, v, p) = propagate(&a.rot, &a.v, &a.p, imu, b.t - a.t);
-        step_err = step_err
-            .max(rot_err(&rot, &b.rot))
-            .max((v - b.v).norm())
-            .max((p - b.p).norm());
-    }
+    let step_err = max_step_error(&drive);
     assert!(step_err < 1e-12, "one-step error {step_err:e}");
 
     // Open-loop dead reckoning from the first state, as the filter without updates would do.

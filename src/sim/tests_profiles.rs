@@ -200,11 +200,7 @@ fn attitude_is_smooth_so_the_gyro_has_no_jumps() {
     );
     // A C1 attitude gives bounded angular acceleration: |Δω| per 10 ms stays below 0.05 rad/s
     // (5 rad/s², reached over bumps). A C0 join would jump by the full rate.
-    let max_jump = drive
-        .imu_clean
-        .windows(2)
-        .map(|w| (w[1].gyro - w[0].gyro).norm())
-        .fold(0.0, f64::max);
+    let max_jump = max_gyro_jump(&drive);
     assert!(max_jump < 0.05, "max |Δω| = {max_jump}");
     let max_spec = drive
         .imu_clean
@@ -215,4 +211,111 @@ fn attitude_is_smooth_so_the_gyro_has_no_jumps() {
         max_spec < 5.0,
         "specific force departs from g by {max_spec} m/s²"
     );
+}
+
+/// β of the truth at each sample faster than `min_speed`, with the sample.
+fn truth_slips(drive: &SimDrive, min_speed: f64) -> Vec<(usize, f64)> {
+    drive
+        .truth
+        .iter()
+        .enumerate()
+        .filter_map(|(k, s)| {
+            let v = s.rot.inverse() * s.v;
+            (v.x > min_speed).then(|| (k, v.y.atan2(v.x)))
+        })
+        .collect()
+}
+
+#[test]
+fn the_handling_drive_slides_to_the_drift_peak_and_stays_smooth_and_exact() {
+    let tyres = Tyres::default();
+    let scenario = handling_drive(tyres, 4).expect("valid drive");
+    assert_eq!(scenario, handling_drive(tyres, 4).expect("valid drive"));
+    assert_ne!(scenario, handling_drive(tyres, 5).expect("valid drive"));
+    let drive = sim(&scenario, &ImuErrors::none(), 1);
+    let first = drive.truth.first().expect("non-empty");
+    let last = drive.truth.last().expect("non-empty");
+    assert!(first.flags.vel && last.flags.vel, "starts and ends stopped");
+    // The drift asks for a peak |β| of 8–10°, and nothing else slides further.
+    let slips = truth_slips(&drive, 1.0);
+    let peak = slips.iter().map(|s| s.1.abs()).fold(0.0, f64::max);
+    assert!(
+        (deg(7.9)..deg(10.1)).contains(&peak),
+        "peak |β| {:.2}°",
+        peak.to_degrees()
+    );
+    // Sliding breaks z^LAT, and the bends near the limit slide by more than 1.5°.
+    let sliding: Vec<_> = slips.iter().filter(|s| s.1.abs() > deg(1.5)).collect();
+    assert!(sliding.len() > 500, "{} samples beyond 1.5°", sliding.len());
+    assert!(sliding.iter().all(|s| !drive.truth[s.0].flags.lat));
+    // C1 attitude and bounded specific force, drift included (|Δω| per 10 ms < 0.05 rad/s).
+    let max_jump = max_gyro_jump(&drive);
+    assert!(max_jump < 0.05, "max |Δω| = {max_jump}");
+    // Still exact: one step of the filter's propagation from each true state lands on the next.
+    let step_err = max_step_error(&drive);
+    assert!(step_err < 1e-12, "one-step error {step_err:e}");
+}
+
+#[test]
+fn a_drift_yaws_the_body_off_a_path_it_does_not_change() {
+    let build = |slip: f64| {
+        Scenario::builder()
+            .stop(2.0)
+            .accelerate_to(10.0, 5.0)
+            .drift(std::f64::consts::FRAC_PI_2, 40.0, slip)
+            .cruise(2.0)
+            .build()
+            .expect("valid scenario")
+    };
+    let (plain, drift) = (build(0.0), build(deg(-8.0)));
+    assert_eq!(plain.duration(), drift.duration());
+    let t_mid = 2.0 + 5.0 + 0.5 * (plain.duration() - 9.0);
+    let (a, b) = (plain.motion(t_mid), drift.motion(t_mid));
+    // Same velocity (the path), the body yawed 8° further into the turn: β = −8° more.
+    assert!((a.v - b.v).norm() < 1e-12);
+    let beta = |m: &Motion| {
+        let v = m.rot.inverse() * m.v;
+        v.y.atan2(v.x)
+    };
+    // (Up to the body roll, 1° here, that the yaw is taken about.)
+    assert!((beta(&b) - beta(&a) - deg(-8.0)).abs() < deg(0.01));
+    // Gone by the end of the turn.
+    let t_end = plain.duration() - 1.0;
+    assert!(rot_err(&plain.motion(t_end).rot, &drift.motion(t_end).rot) < 1e-12);
+    // More than 20° is refused, naming the parameter.
+    let err = Scenario::builder()
+        .stop(1.0)
+        .accelerate_to(10.0, 5.0)
+        .drift(1.0, 40.0, deg(25.0))
+        .build()
+        .expect_err("too much drift");
+    assert!(err.to_string().contains("slip"), "{err}");
+}
+
+#[test]
+fn a_vehicle_with_impossible_tyres_is_refused() {
+    let vehicle = VehicleParams {
+        tyres: Some(Tyres {
+            stiffness_per_load: -1.0,
+            ..Tyres::default()
+        }),
+        ..VehicleParams::default()
+    };
+    let err = Scenario::builder()
+        .vehicle(vehicle)
+        .stop(1.0)
+        .build()
+        .expect_err("negative stiffness");
+    assert!(
+        err.to_string().contains("tyres.stiffness_per_load"),
+        "{err}"
+    );
+    assert!(handling_drive(
+        Tyres {
+            mu: 0.0,
+            ..Tyres::default()
+        },
+        1
+    )
+    .is_err());
 }
