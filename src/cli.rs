@@ -786,8 +786,7 @@ fn demo(a: DemoArgs) -> Result<()> {
     let imu = demo_imu(a.seed);
     let drive = crate::sim::simulate_imu(&scenario, 100.0, &imu, a.seed)?;
     let seq_dir = a.out.join("sim_urban");
-    let mut seq = drive.to_sequence("sim_urban");
-    seq.source = "sim".into();
+    let seq = drive.to_sequence("sim_urban");
     dataset::csv_format::write(&seq_dir, &seq)?;
     println!(
         "simulated a {:.0} s urban drive ({} samples, MTi-300-class IMU errors, the vibration of the {DEMO_CAR} car, IMU mounted off by {}) into {}",
@@ -826,7 +825,7 @@ fn demo_handling(a: &DemoArgs) -> Result<()> {
     let peak = drive
         .truth
         .iter()
-        .map(|s| s.rot.inverse() * s.v)
+        .map(crate::sim::TruthState::body_velocity)
         .filter(|v| v.x > 1.0)
         .map(|v| v.y.atan2(v.x).to_degrees().abs())
         .fold(0.0, f64::max);

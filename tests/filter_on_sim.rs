@@ -149,6 +149,22 @@ fn matched_errors(q: &ProcessNoise, b0: &SVector<f64, DIM>) -> ImuErrors {
     }
 }
 
+/// The initial estimate: the truth moved by the error `e0` (biases start at zero). The true
+/// mounting is square (R_c = I = R̂_c exp(δφ_c)); the true slip model is `slip`.
+fn perturbed_start(truth: &TruthState, e0: &SVector<f64, DIM>, slip: SlipModel) -> NavState {
+    let xi: Tangent9 = e0.fixed_rows::<9>(0).into_owned();
+    NavState {
+        chi: Se23::exp(&-xi).compose(&truth_state(truth).chi),
+        gyro_bias: Vector3::zeros(),
+        acc_bias: Vector3::zeros(),
+        mount: So3::exp(&-e0.fixed_rows::<3>(MOUNT).into_owned()),
+        slip: SlipModel {
+            lever: slip.lever - e0[LEVER],
+            compliance: slip.compliance - e0[COMPLIANCE],
+        },
+    }
+}
+
 #[test]
 fn monte_carlo_nees_is_inside_the_95_percent_band() {
     let (q, cfg) = matched_filter();
@@ -175,20 +191,8 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
         // Initial estimate: the truth moved by an error drawn from P0 (biases start at zero).
         let e0: SVector<f64, DIM> =
             l0 * SVector::<f64, DIM>::from_fn(|_, _| StandardNormal.sample(&mut rng));
-        let t0 = truth_state(&drive.truth[0]);
-        let xi: Tangent9 = e0.fixed_rows::<9>(0).into_owned();
-        let x0 = NavState {
-            chi: Se23::exp(&-xi).compose(&t0.chi),
-            gyro_bias: Vector3::zeros(),
-            acc_bias: Vector3::zeros(),
-            // The true mounting is square: R_c = I = R̂_c exp(δφ_c).
-            mount: So3::exp(&-e0.fixed_rows::<3>(MOUNT).into_owned()),
-            // The true slip model is d = k = 0.
-            slip: SlipModel {
-                lever: -e0[LEVER],
-                compliance: -e0[COMPLIANCE],
-            },
-        };
+        // The true slip model is d = k = 0.
+        let x0 = perturbed_start(&drive.truth[0], &e0, SlipModel::default());
         let filter = Iekf::new(x0, p0, cfg);
         run(&drive, &drive.imu, filter, |n, f| {
             if let Some(k) = checkpoints.iter().position(|&c| c == n) {
@@ -273,7 +277,7 @@ fn monte_carlo_slip_sigma_on_the_handling_drive_is_not_overconfident() {
         .iter()
         .zip(&clean.imu_clean)
         .filter_map(|(s, u)| {
-            let vb = s.rot.inverse() * s.v;
+            let vb = s.body_velocity();
             let model = u.gyro.z * (true_slip.lever + true_slip.compliance * vb.x * vb.x);
             (s.flags.lat && vb.x > 5.0).then_some(vb.y - model)
         })
@@ -300,24 +304,13 @@ fn monte_carlo_slip_sigma_on_the_handling_drive_is_not_overconfident() {
         if r == 0 {
             checkpoints = (100..drive.truth.len())
                 .step_by(100)
-                .filter(|&n| (drive.truth[n].rot.inverse() * drive.truth[n].v).x > 5.0)
+                .filter(|&n| drive.truth[n].body_velocity().x > 5.0)
                 .collect();
             sum = vec![0.0; checkpoints.len()];
         }
         let e0: SVector<f64, DIM> =
             l0 * SVector::<f64, DIM>::from_fn(|_, _| StandardNormal.sample(&mut rng));
-        let t0 = truth_state(&drive.truth[0]);
-        let xi: Tangent9 = e0.fixed_rows::<9>(0).into_owned();
-        let x0 = NavState {
-            chi: Se23::exp(&-xi).compose(&t0.chi),
-            gyro_bias: Vector3::zeros(),
-            acc_bias: Vector3::zeros(),
-            mount: So3::exp(&-e0.fixed_rows::<3>(MOUNT).into_owned()),
-            slip: SlipModel {
-                lever: true_slip.lever - e0[LEVER],
-                compliance: true_slip.compliance - e0[COMPLIANCE],
-            },
-        };
+        let x0 = perturbed_start(&drive.truth[0], &e0, true_slip);
         let mut filter = Iekf::new(x0, p0, cfg);
         for n in 1..drive.truth.len() {
             let (prev, cur) = (&drive.imu[n - 1], &drive.imu[n]);
@@ -341,7 +334,7 @@ fn monte_carlo_slip_sigma_on_the_handling_drive_is_not_overconfident() {
             filter.propagate(&g_prev, cur.t - prev.t, z);
             filter.update(&g_cur, z);
             if let Some(k) = checkpoints.iter().position(|&c| c == n) {
-                let vb = drive.truth[n].rot.inverse() * drive.truth[n].v;
+                let vb = drive.truth[n].body_velocity();
                 let truth = vb.y.atan2(vb.x);
                 peak = peak.max(truth.abs());
                 let (beta, sigma) = filter.slip_angle(5.0, &cur.gyro, z.lat);

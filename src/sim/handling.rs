@@ -3,7 +3,7 @@
 //! whose slip comes from the brush tyre model ([`super::tyre`]). Random but fully determined by
 //! a seed; starts and ends stopped, with stops between the parts for the filter to settle.
 
-use super::scenario::{Scenario, ScenarioError, VehicleParams};
+use super::scenario::{check_tyres, Scenario, ScenarioError, VehicleParams};
 use super::tyre::Tyres;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -23,13 +23,8 @@ const DRIFT_PEAK_DEG: (f64, f64) = (8.0, 10.0);
 
 /// The handling drive of `seed` on `tyres` (the other vehicle constants at their defaults).
 pub fn handling_drive(tyres: Tyres, seed: u64) -> Result<Scenario, ScenarioError> {
-    if let Some((what, value)) = tyres.invalid() {
-        return Err(ScenarioError::BadValue {
-            what,
-            expected: "finite (stiffness and μ > 0, the IMU within 10 m of the axle)",
-            value,
-        });
-    }
+    // Checked before the drive is laid out: μ sets its radii.
+    check_tyres(&tyres)?;
     let mut rng = StdRng::seed_from_u64(seed);
     let limit = tyres.mu * 9.80665;
     let mut side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };

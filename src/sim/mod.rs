@@ -69,6 +69,13 @@ pub struct TruthState {
     pub flags: MotionFlags,
 }
 
+impl TruthState {
+    /// The velocity in the body frame, Rᵀ v, m/s: its slip angle is atan2(y, x).
+    pub fn body_velocity(&self) -> Vector3<f64> {
+        self.rot.inverse() * self.v
+    }
+}
+
 /// A simulated drive: IMU with and without errors, and the truth at each sample.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimDrive {
@@ -141,14 +148,13 @@ impl ImuModel {
 pub fn drawn_mounting(seed: u64, max_deg: f64) -> Rotation3<f64> {
     use rand::{Rng, SeedableRng};
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x004d_4f55_4e54);
-    let m = max_deg.abs().to_radians();
-    let mut angle = || {
-        if m > 0.0 {
-            rng.random_range(-m..=m)
-        } else {
-            0.0
-        }
+    // (A NaN or infinite bound draws a square mounting.)
+    let m = if max_deg.is_finite() {
+        max_deg.abs().to_radians()
+    } else {
+        0.0
     };
+    let mut angle = || rng.random_range(-m..=m);
     let (roll, pitch, yaw) = (angle(), angle(), angle());
     Rotation3::from_euler_angles(roll, pitch, yaw)
 }

@@ -238,12 +238,17 @@ fn check_vehicle(v: &VehicleParams) -> Result<(), ScenarioError> {
             });
         }
     }
-    if let Some((what, value)) = v.tyres.as_ref().and_then(Tyres::invalid) {
-        return Err(ScenarioError::BadValue {
+    v.tyres.as_ref().map_or(Ok(()), check_tyres)
+}
+
+/// Tyres that can exist, or which parameter cannot.
+pub(super) fn check_tyres(t: &Tyres) -> Result<(), ScenarioError> {
+    match t.invalid() {
+        Some((what, value)) => Err(ScenarioError::BadValue {
             what,
             expected: "finite (stiffness and μ > 0, the IMU within 10 m of the axle)",
             value,
-        });
+        }),
+        None => Ok(()),
     }
-    Ok(())
 }

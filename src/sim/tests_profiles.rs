@@ -220,7 +220,7 @@ fn truth_slips(drive: &SimDrive, min_speed: f64) -> Vec<(usize, f64)> {
         .iter()
         .enumerate()
         .filter_map(|(k, s)| {
-            let v = s.rot.inverse() * s.v;
+            let v = s.body_velocity();
             (v.x > min_speed).then(|| (k, v.y.atan2(v.x)))
         })
         .collect()

@@ -358,13 +358,11 @@ fn reorthonormalise_repairs_drift() {
     assert!((m - r.matrix()).norm() < 1e-3);
 }
 
-#[test]
-fn the_slip_angle_is_taken_at_the_configured_point() {
-    // 10 m/s forward in a left turn of 0.2 rad/s, the IMU 1.5 m ahead of the rear axle: the
-    // IMU moves sideways at 0.3 m/s, the rear axle not at all.
-    let rot = So3::exp(&Vector3::new(0.0, 0.0, 0.7));
-    let x = NavState {
-        chi: Se23::new(rot, rot * Vector3::new(10.0, 0.3, 0.0), Vector3::zeros()),
+/// A state at attitude `rot` moving at `v_body` (body frame), the IMU mounted square and
+/// 1.5 m ahead of the rear axle (d = 1.5 m, k = 0).
+fn imu_ahead_of_the_axle(rot: Rotation3<f64>, v_body: Vector3<f64>) -> NavState {
+    NavState {
+        chi: Se23::new(rot, rot * v_body, Vector3::zeros()),
         gyro_bias: Vector3::zeros(),
         acc_bias: Vector3::zeros(),
         mount: Rotation3::identity(),
@@ -372,7 +370,15 @@ fn the_slip_angle_is_taken_at_the_configured_point() {
             lever: 1.5,
             compliance: 0.0,
         },
-    };
+    }
+}
+
+#[test]
+fn the_slip_angle_is_taken_at_the_configured_point() {
+    // 10 m/s forward in a left turn of 0.2 rad/s, the IMU 1.5 m ahead of the rear axle: the
+    // IMU moves sideways at 0.3 m/s, the rear axle not at all.
+    let rot = So3::exp(&Vector3::new(0.0, 0.0, 0.7));
+    let x = imu_ahead_of_the_axle(rot, Vector3::new(10.0, 0.3, 0.0));
     let gyro = Vector3::new(0.0, 0.0, 0.2);
     let at = |reference: SlipReference, offset: [f64; 3]| {
         let mut cfg = FilterConfig::default();
@@ -402,17 +408,10 @@ fn the_slip_angle_is_taken_at_the_configured_point() {
 #[test]
 fn where_the_tyres_grip_the_slip_angle_is_the_models_with_its_own_sigma() {
     // The state says 0.5 m/s sideways; the slip model (d = 1.5 m, 0.2 rad/s) says 0.3.
-    let rot = So3::exp(&Vector3::new(0.0, 0.0, -0.4));
-    let x = NavState {
-        chi: Se23::new(rot, rot * Vector3::new(10.0, 0.5, 0.0), Vector3::zeros()),
-        gyro_bias: Vector3::zeros(),
-        acc_bias: Vector3::zeros(),
-        mount: Rotation3::identity(),
-        slip: SlipModel {
-            lever: 1.5,
-            compliance: 0.0,
-        },
-    };
+    let x = imu_ahead_of_the_axle(
+        So3::exp(&Vector3::new(0.0, 0.0, -0.4)),
+        Vector3::new(10.0, 0.5, 0.0),
+    );
     let gyro = Vector3::new(0.0, 0.0, 0.2);
     let cfg = FilterConfig::default();
     // A tight P, k's tighter still (its σ goes in times ω v² = 20 m/s²).
