@@ -81,7 +81,9 @@ fn codecs_do_not_allocate_per_frame() {
     let allocs = allocations() - before;
     assert_eq!(samples, 1000);
     assert_eq!(
-        allocs, 0,
-        "{allocs} allocations in 1000 cycles (3 IMU + 1 other + 10 output frames each)"
+        allocs,
+        0,
+        "{allocs} allocations in 1000 cycles (3 IMU + 1 other + {} output frames each)",
+        rinsw::can::codec::NAV_FRAMES
     );
 }
