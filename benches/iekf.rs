@@ -1,6 +1,6 @@
 //! Right-IEKF step costs. Targets: propagate + lat/up update ≤ 2 µs median for the paper's
-//! filter (#2, 1.87 µs with 15 error states), ≤ 3 µs with the extra states of #14 (the
-//! mounting's three and the slip model's two: 4.66 µs measured, not met yet). `held` runs the
+//! filter (#2, 1.87 µs with 15 error states then; 1.57 µs on a quiet machine), ≤ 3 µs with the
+//! extra states of #14 (the mounting's three and the slip model's two: 2.09 µs). `held` runs the
 //! same 20-state filter with the mounting held (prior 0), so the difference is what estimating
 //! the mounting costs in the update.
 

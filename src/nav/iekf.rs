@@ -512,7 +512,7 @@ impl Iekf {
             z.vel || lat_up,
             false,
             z.ang || lat,
-            z.vel || lat,
+            z.vel,
             lat_up && self.cfg.mounting.estimated(),
             lat,
         ];
@@ -706,21 +706,16 @@ impl Iekf {
         let r: SVector<f64, M> = r_all.fixed_rows::<M>(0).into_owned();
         let n: SVector<f64, M> = n_all.fixed_rows::<M>(0).into_owned();
 
-        // X Hᵀ for a 20-column X, through the non-zero column blocks of H only: six blocks
-        // of three, then the slip model's two.
+        // P Hᵀ (20×M) through the non-zero column blocks of H only: six blocks of three, then
+        // the slip model's two.
         let (slip_on, three) = (blocks[6], &blocks[..6]);
-        let times_ht = |x: &Cov| {
-            let mut out = SMatrix::<f64, DIM, M>::zeros();
-            for (b, _) in three.iter().enumerate().filter(|(_, on)| **on) {
-                out += x.fixed_columns::<3>(3 * b) * h.fixed_columns::<3>(3 * b).transpose();
-            }
-            if slip_on {
-                out += x.fixed_columns::<2>(LEVER) * h.fixed_columns::<2>(LEVER).transpose();
-            }
-            out
-        };
-
-        let pht = times_ht(&self.p); // 20×M
+        let mut pht = SMatrix::<f64, DIM, M>::zeros();
+        for (b, _) in three.iter().enumerate().filter(|(_, on)| **on) {
+            pht += self.p.fixed_columns::<3>(3 * b) * h.fixed_columns::<3>(3 * b).transpose();
+        }
+        if slip_on {
+            pht += self.p.fixed_columns::<2>(LEVER) * h.fixed_columns::<2>(LEVER).transpose();
+        }
         let mut s = SMatrix::<f64, M, M>::zeros();
         for (b, _) in three.iter().enumerate().filter(|(_, on)| **on) {
             s += h.fixed_columns::<3>(3 * b) * pht.fixed_rows::<3>(3 * b);
@@ -739,11 +734,12 @@ impl Iekf {
         let k = chol.solve(&pht.transpose()).transpose(); // 20×M, K = P Hᵀ S⁻¹
         let e = k * r;
 
-        // Joseph form P⁺ = (I − KH) P (I − KH)ᵀ + K N Kᵀ, expanded to avoid 20×20×20 products:
-        // A = (I − KH) P = P − K (HP);  P⁺ = A − (A Hᵀ − K N) Kᵀ.
-        let a = self.p - k * pht.transpose();
-        let kn = SMatrix::<f64, DIM, M>::from_fn(|i, j| k[(i, j)] * n[j]);
-        self.p = a - (times_ht(&a) - kn) * k.transpose();
+        // Joseph form P⁺ = (I − KH) P (I − KH)ᵀ + K N Kᵀ, expanded with U = P Hᵀ and
+        // S = H P Hᵀ + N to two rank-M products: P⁺ = P − K Uᵀ − (U − K S) Kᵀ. With the exact
+        // gain U − K S is zero; computed, it is what keeps P⁺ symmetric positive through the
+        // gain's rounding, as the Joseph form does.
+        let residual = pht - k * s;
+        self.p -= k * pht.transpose() + residual * k.transpose();
         self.symmetrise();
 
         self.apply_correction(&e);
