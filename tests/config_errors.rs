@@ -161,10 +161,13 @@ fn negative_and_zero_rates_are_rejected() {
         m.starts_with("config: pipeline.filter.process.gyro: must be a standard deviation"),
         "{m}"
     );
-    let m = msg("[pipeline.filter.slip]\nmodel_sigma_mps = -0.05\nlever_prior_m = nan");
+    let m = msg("[pipeline.filter.slip]\nmodel_sigma_mps = -0.05\nlever_prior_m = nan\nmodel_sigma_deg_per_g2 = inf");
     assert!(
         m.contains("pipeline.filter.slip.model_sigma_mps: must be a 1-sigma ≥ 0, got -0.05")
-            && m.contains("pipeline.filter.slip.lever_prior_m: must be a 1-sigma ≥ 0, got NaN"),
+            && m.contains("pipeline.filter.slip.lever_prior_m: must be a 1-sigma ≥ 0, got NaN")
+            && m.contains(
+                "pipeline.filter.slip.model_sigma_deg_per_g2: must be a 1-sigma ≥ 0, got inf"
+            ),
         "{m}"
     );
     let m = msg("[pipeline.limits]\ngap_s = nan");

@@ -228,12 +228,12 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
 /// The slip angle's σ where the slip is real: on the simulator's handling drive (brush
 /// tyres, bends to 92 % of the friction limit, a circle, a drift to 8–10°), with an IMU whose
 /// errors follow the filter's own Q and the truth's profiles as flags, the mean of
-/// (β error / σ_β)² over Monte-Carlo runs is never above the 95 % χ² band (σ_β is not
-/// over-confident) and at most 10× below 1. Measured: 0.22 over the drive, below the band's
-/// 0.48: where the tyres grip, β is the slip model's and its σ carries the truth's spread about
-/// the model as one constant (0.043 m/s here), while the real spread is near zero on straights
-/// and grows with the lateral acceleration; σ_β is about 2× conservative (0.47 with β taken
-/// from the state everywhere).
+/// (β error / σ_β)² over Monte-Carlo runs and over the drive is inside the 95 % χ² band, and
+/// at most 5 % of the checkpoints are above it (σ_β is not over-confident). Where the tyres
+/// grip β is the slip model's, and its σ carries the truth's spread about the model as the
+/// filter's config does: a floor, and a growth with the square of the lateral acceleration
+/// (the tyre saturating). Measured: 0.57 against 0.48 … 1.71, 2 of 144 checkpoints above the
+/// band, 75 below it (in the bends, where the slip model's k is still uncertain).
 #[test]
 fn monte_carlo_slip_sigma_on_the_handling_drive_is_not_overconfident() {
     use rinsw::sim::{handling_drive, Tyres};
@@ -270,22 +270,34 @@ fn monte_carlo_slip_sigma_on_the_handling_drive_is_not_overconfident() {
     let l0 = p0.cholesky().expect("P0").l();
     let scenario = handling_drive(tyres, 5).expect("scenario");
     // How far the truth strays from the linear slip model where the tyres grip (the brush
-    // tyre is not linear): the filter's `model_sigma_mps`, measured rather than assumed.
+    // tyre is not linear): the filter's `model_sigma_mps` (where the car runs straight, below
+    // 0.02 g) and `model_sigma_deg_per_g2` (the angle's growth with the square of
+    // the centripetal acceleration, above 0.2 g), measured rather than assumed, as Q is.
     let clean = simulate(&scenario, 100.0, &ImuErrors::none(), 1).expect("simulation");
-    let residuals: Vec<f64> = clean
-        .truth
-        .iter()
-        .zip(&clean.imu_clean)
-        .filter_map(|(s, u)| {
-            let vb = s.body_velocity();
-            let model = u.gyro.z * (true_slip.lever + true_slip.compliance * vb.x * vb.x);
-            (s.flags.lat && vb.x > 5.0).then_some(vb.y - model)
-        })
-        .collect();
-    let spread = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len() as f64).sqrt();
+    let g = 9.80665;
+    let (mut gentle, mut n_gentle, mut hard, mut a4) = (0.0, 0usize, 0.0, 0.0);
+    for (s, u) in clean.truth.iter().zip(&clean.imu_clean) {
+        let vb = s.body_velocity();
+        if !(s.flags.lat && vb.x > 5.0) {
+            continue;
+        }
+        let model = u.gyro.z * (true_slip.lever + true_slip.compliance * vb.x * vb.x);
+        let residual = vb.y - model;
+        let lateral_g = (u.gyro.z * vb.x / g).abs();
+        if lateral_g < 0.02 {
+            gentle += residual * residual;
+            n_gentle += 1;
+        } else if lateral_g > 0.2 {
+            hard += (residual / vb.x).powi(2);
+            a4 += lateral_g.powi(4);
+        }
+    }
+    let floor = (gentle / n_gentle.max(1) as f64).sqrt();
+    let per_g2 = (hard / a4).sqrt().to_degrees();
     let cfg = FilterConfig {
         slip: SlipConfig {
-            model_sigma_mps: spread,
+            model_sigma_mps: floor,
+            model_sigma_deg_per_g2: per_g2,
             ..cfg.slip
         },
         ..cfg
@@ -355,13 +367,13 @@ fn monte_carlo_slip_sigma_on_the_handling_drive_is_not_overconfident() {
     let below = means.iter().filter(|&&m| m < lo).count();
     let above = means.iter().filter(|&&m| m > hi).count();
     println!(
-        "slip NEES at {} checkpoints: mean {overall:.2}, {below} below and {above} above the 95 % band {lo:.2} … {hi:.2} (peak |β| {:.1}°; the truth strays from the slip model by {spread:.3} m/s where it grips)",
+        "slip NEES at {} checkpoints: mean {overall:.2}, {below} below and {above} above the 95 % band {lo:.2} … {hi:.2} (peak |β| {:.1}°; where it grips the truth strays from the slip model by {floor:.4} m/s below 0.02 g and {per_g2:.2}°/g² above 0.2 g)",
         means.len(),
         peak.to_degrees()
     );
     assert!(
-        overall > 0.1 && overall < hi,
-        "time-averaged slip NEES {overall:.2}: outside 0.1 … {hi:.2}"
+        overall > lo && overall < hi,
+        "time-averaged slip NEES {overall:.2}: outside the 95 % band {lo:.2} … {hi:.2}"
     );
     assert!(
         above * 20 <= means.len(),

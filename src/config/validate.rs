@@ -166,6 +166,10 @@ pub(super) fn check(c: &Config) -> Vec<(String, String)> {
             slip.compliance_prior_deg_per_mps2,
         ),
         ("pipeline.filter.slip.model_sigma_mps", slip.model_sigma_mps),
+        (
+            "pipeline.filter.slip.model_sigma_deg_per_g2",
+            slip.model_sigma_deg_per_g2,
+        ),
     ] {
         if !(value.is_finite() && value >= 0.0) {
             v.bad(key, format!("must be a 1-sigma ≥ 0, got {value}"));

@@ -178,6 +178,12 @@ pub struct SlipConfig {
     /// threshold is 0.1 m/s; KITTI's truth strays by 0.15–0.35° of β from the model, 0.05 m/s
     /// at 10 m/s).
     pub model_sigma_mps: f64,
+    /// How far the slip angle strays from the slip model as the tyres near their grip, 1-σ,
+    /// degrees per g² of centripetal acceleration: the model is linear in it, a tyre is not.
+    /// A brush tyre's slip grows by a²/(3 μ c) beyond linear (rad, a in g, μ the grip, c the
+    /// cornering stiffness per load): 1.25°/g² at μ = 0.9, c = 17 /rad, a typical car's
+    /// ([`crate::sim::tyre`]). Added to `model_sigma_mps` in quadrature.
+    pub model_sigma_deg_per_g2: f64,
 }
 
 impl Default for SlipConfig {
@@ -190,6 +196,7 @@ impl Default for SlipConfig {
             reference: SlipReference::Imu,
             reference_offset_m: [0.0; 3],
             model_sigma_mps: 0.05,
+            model_sigma_deg_per_g2: 1.25,
         }
     }
 }
@@ -848,7 +855,10 @@ impl Iekf {
         }
         let mut var = (j * self.p * j.transpose())[0];
         if no_slip {
-            var += (g[1] * self.cfg.slip.model_sigma_mps).powi(2);
+            let slip = &self.cfg.slip;
+            let lateral_g = w_c.z * v_c.x / GRAVITY.norm();
+            let saturation = slip.model_sigma_deg_per_g2.to_radians() * lateral_g * lateral_g;
+            var += (g[1] * slip.model_sigma_mps).powi(2) + saturation.powi(2);
         }
         (v.y.atan2(v.x), var.max(0.0).sqrt())
     }

@@ -422,11 +422,21 @@ fn where_the_tyres_grip_the_slip_angle_is_the_models_with_its_own_sigma() {
     assert!((sliding - 0.5f64.atan2(10.0)).abs() < 1e-12);
     let (grip, s_grip) = f.slip_angle(0.5, &gyro, true);
     assert!((grip - 0.3f64.atan2(10.0)).abs() < 1e-12, "{grip}");
-    // σ: the model's own spread over the speed dominates a tight P.
-    let model = cfg.slip.model_sigma_mps * 10.0 / (100.0 + 0.09);
+    // σ: the model's own spread dominates a tight P: 0.05 m/s over the speed, and the tyre's
+    // saturation at 2 m/s² of centripetal acceleration.
+    let lateral_g: f64 = 0.2 * 10.0 / 9.80665;
+    let saturation = cfg.slip.model_sigma_deg_per_g2.to_radians() * lateral_g.powi(2);
+    let model = (cfg.slip.model_sigma_mps * 10.0 / (100.0 + 0.09)).hypot(saturation);
     assert!(
         s_grip >= model && s_grip < 1.1 * model,
         "{s_grip} vs {model}"
+    );
+    // Three times the turn rate: nine times the saturation term, now the larger one.
+    let (_, s_hard) = f.slip_angle(0.5, &(gyro * 3.0), true);
+    let hard = (cfg.slip.model_sigma_mps * 10.0 / (100.0 + 0.81)).hypot(9.0 * saturation);
+    assert!(
+        s_hard >= hard && s_hard < 1.1 * hard && 9.0 * saturation > model,
+        "{s_hard} vs {hard}"
     );
     assert!(s_sliding < 0.5 * model, "{s_sliding}");
     // d's σ enters through ω: 0.1 m of d is 0.02 m/s of v_y, 0.002 rad of β.
