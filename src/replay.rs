@@ -11,7 +11,9 @@ use crate::detector::oracle::OracleDetector;
 use crate::detector::{Detector, NoDetector, Thresholds};
 use crate::eval::TrajPoint;
 use crate::nav::imu::GRAVITY;
-use crate::nav::init::{given_state, velocity_increment, Alignment, Levelling};
+#[cfg(test)]
+use crate::nav::init::velocity_increment;
+use crate::nav::init::{given_state, velocity_increments, Alignment, Levelling};
 use crate::nav::still::RestSignature;
 use crate::pipeline::{
     Counters, InitMode, InitPose, NavOutput, Pipeline, PipelineConfig, Rejection, Status,
@@ -220,23 +222,76 @@ impl Run {
 /// short enough that the truth's velocity change is the vehicle's, not its drift.
 pub const LEVELLING_S: f64 = 1.0;
 
+/// Blocks of a truth start's levelling window, s: an interval where the IMU has a gap spoils
+/// its block only.
+pub const LEVELLING_BLOCK_S: f64 = 0.1;
+
 /// A truth start's [`Levelling`]: the IMU's velocity increment over the first
-/// [`LEVELLING_S`] against the truth's (None when the truth has no velocity there). A stop
-/// levels the IMU from its accelerometer; a drive that starts moving has no stop, and giving
-/// the IMU the vehicle's attitude would leave a mounted-off IMU tilted by its mounting, with
-/// gravity leaking into the velocity until the pseudo-measurements pull it back.
-fn truth_levelling(seq: &Sequence, t0: f64, v0: Vector3<f64>) -> Option<Levelling> {
-    let end = seq.imu.partition_point(|s| s.t <= t0 + LEVELLING_S);
-    let (imu, span) = velocity_increment(seq.imu.get(..end)?);
-    let t1 = t0 + span;
-    let g1 = seq.gt.get(seq.gt.partition_point(|g| g.t < t1 - 1e-6))?;
-    let ok = span > 0.5 * LEVELLING_S
-        && (g1.t - t1).abs() < 0.05
-        && g1.v.iter().chain(v0.iter()).all(|x| x.is_finite());
-    ok.then(|| Levelling {
-        imu,
-        world: g1.v - v0 - GRAVITY * span,
-    })
+/// [`LEVELLING_S`] of data against the truth's (None when the truth has no velocity there).
+/// A stop levels the IMU from its accelerometer; a drive that starts moving has no stop, and
+/// giving the IMU the vehicle's attitude would leave a mounted-off IMU tilted by its
+/// mounting, with gravity leaking into the velocity until the pseudo-measurements pull it
+/// back.
+///
+/// The window is cut into blocks between truth samples, and a block over which the IMU has a
+/// gap (dt > `gap_s`, the pipeline's) is left out: the sample held over a gap is not what
+/// the IMU felt there, and KITTI's drives have such gaps at their start (0.16 s in the first
+/// second of 2011_09_26_drive_0104, 1.74 s after the first sample of 2011_09_30_drive_0020,
+/// which tilted the levelling by 0.3° and 1.6°). The window then runs on until it holds
+/// LEVELLING_S without gaps, up to 3 × LEVELLING_S.
+fn truth_levelling(seq: &Sequence, t0: f64, gap_s: f64) -> Option<Levelling> {
+    let end = seq.imu.partition_point(|s| s.t <= t0 + 3.0 * LEVELLING_S);
+    let imu = seq.imu.get(..end)?;
+    // Block edges: IMU samples LEVELLING_BLOCK_S apart, each with the truth nearest it when
+    // that is within half the IMU's usual sample interval (5 ms at least).
+    let mut steps: Vec<f64> = imu.windows(2).map(|w| w[1].t - w[0].t).collect();
+    steps.sort_by(f64::total_cmp);
+    let tolerance = steps
+        .get(steps.len() / 2)
+        .map_or(0.0, |dt| 0.5 * dt)
+        .max(5e-3);
+    let truth_at = |t: f64| {
+        let k = seq.gt.partition_point(|g| g.t < t);
+        [k.checked_sub(1), Some(k)]
+            .into_iter()
+            .flatten()
+            .filter_map(|j| seq.gt.get(j))
+            .min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs()))
+            .filter(|g| (g.t - t).abs() <= tolerance && g.v.iter().all(|x| x.is_finite()))
+            .map(|g| g.v)
+    };
+    let start = imu.partition_point(|s| s.t < t0 - 1e-9);
+    let mut edges: Vec<(usize, Vector3<f64>)> = Vec::new();
+    for (k, sample) in imu.iter().enumerate().skip(start) {
+        let due = edges
+            .last()
+            .is_none_or(|&(j, _)| sample.t - imu[j].t >= LEVELLING_BLOCK_S - 1e-6);
+        match (due, truth_at(sample.t)) {
+            (true, Some(v)) => edges.push((k, v)),
+            // The window starts within 50 ms of t0 (as the start's truth may: the IMU turns
+            // little meanwhile), or not at all.
+            _ if edges.is_empty() && sample.t > t0 + 0.05 => return None,
+            _ => {}
+        }
+    }
+    let &(first, _) = edges.first()?;
+    let cuts: Vec<usize> = edges.iter().skip(1).map(|e| e.0 - first).collect();
+    let last = edges.last()?.0;
+    let increments = velocity_increments(imu.get(first..=last)?, &cuts, gap_s);
+    let mut level = Levelling {
+        imu: Vector3::zeros(),
+        world: Vector3::zeros(),
+    };
+    let mut span = 0.0;
+    for (inc, w) in increments.iter().zip(edges.windows(2)) {
+        if inc.gap || span >= LEVELLING_S - 1e-6 {
+            continue;
+        }
+        level.imu += inc.sum;
+        level.world += w[1].1 - w[0].1 - GRAVITY * inc.span;
+        span += inc.span;
+    }
+    (span > 0.5 * LEVELLING_S).then_some(level)
 }
 
 /// Does the drive start with a stop of ≥ 1 s (gt speed < 0.05 m/s, the data README's stop)?
@@ -348,7 +403,7 @@ pub fn run(
                 Vector3::zeros()
             };
             let rot: Rotation3<f64> = q.to_rotation_matrix();
-            let level = truth_levelling(seq, first.t, v);
+            let level = truth_levelling(seq, first.t, cfg.limits.gap_s);
             InitMode::Given(Box::new(given_state(
                 rot,
                 v,
@@ -394,4 +449,80 @@ pub fn run(
         search: *pipeline.stop_search(),
         reference: pipeline.reference().copied(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::{GtSample, Rejections};
+    use crate::nav::imu::ImuSample;
+    use nalgebra::UnitQuaternion;
+
+    /// A drive that starts braking at 2 m/s², an IMU tilted by (1°, −2°, 0), and a 0.3 s gap
+    /// in the IMU 0.2 s in, during which the car brakes harder (4 m/s²) without the IMU
+    /// seeing it. The truth is at every 10 ms, with the gap too.
+    fn braking_drive_with_a_gap() -> (Sequence, Rotation3<f64>) {
+        let imu_attitude = Rotation3::from_euler_angles(1f64.to_radians(), -2f64.to_radians(), 0.0);
+        let decel = |t: f64| if (0.205..0.5).contains(&t) { 4.0 } else { 2.0 };
+        let (mut imu, mut gt) = (Vec::new(), Vec::new());
+        let mut v = 15.0;
+        for k in 0..=150 {
+            let t = k as f64 * 0.01;
+            let force = Vector3::new(-decel(t), 0.0, 0.0) - GRAVITY;
+            if !(0.205..0.5).contains(&t) {
+                imu.push(ImuSample::new(
+                    t,
+                    Vector3::zeros(),
+                    imu_attitude.inverse() * force,
+                ));
+            }
+            gt.push(GtSample {
+                t,
+                p: Vector3::zeros(),
+                q: Some(UnitQuaternion::identity()),
+                v: Vector3::new(v, 0.0, 0.0),
+            });
+            v -= decel(t) * 0.01;
+        }
+        let seq = Sequence {
+            name: "braking".into(),
+            source: String::new(),
+            dir: Default::default(),
+            imu,
+            gt,
+            rejected: Rejections::default(),
+        };
+        (seq, imu_attitude)
+    }
+
+    /// The tilt by which `attitude` misses the levelling: the angle between world and
+    /// attitude · imu.
+    fn miss_deg(level: &Levelling, attitude: &Rotation3<f64>) -> f64 {
+        (attitude * level.imu).angle(&level.world).to_degrees()
+    }
+
+    #[test]
+    fn a_truth_start_levels_without_the_blocks_over_an_imu_gap() {
+        let (seq, imu_attitude) = braking_drive_with_a_gap();
+        let level = truth_levelling(&seq, 0.0, 0.05).expect("levelling");
+        let miss = miss_deg(&level, &imu_attitude);
+        assert!(miss < 0.01, "the gap-free blocks level the IMU: {miss}°");
+        // One second of data without the gap (the window ran on to 1.3 s): 1 s of the 2 m/s²
+        // braking, none of the 4 m/s² that the IMU did not see.
+        let braking = level.world + GRAVITY * 1.0;
+        assert!(
+            (braking - Vector3::new(-2.0, 0.0, 0.0)).norm() < 1e-9,
+            "1 s of gap-free data: {braking}"
+        );
+        // Across the gap, the held sample misses the harder braking (0.6 m/s over 9.8 m/s).
+        let end = seq.imu.partition_point(|s| s.t <= LEVELLING_S);
+        let (naive, t1) = velocity_increment(&seq.imu[..end]);
+        let g1 = &seq.gt[(t1 * 100.0).round() as usize];
+        let naive = Levelling {
+            imu: naive,
+            world: g1.v - seq.gt[0].v - GRAVITY * t1,
+        };
+        let naive_miss = miss_deg(&naive, &imu_attitude);
+        assert!(naive_miss > 2.0, "{naive_miss}°");
+    }
 }

@@ -207,16 +207,58 @@ pub struct Levelling {
 /// since the first sample, and the interval's length. Rotation during the interval (a turn)
 /// is accounted for, so this is the IMU-frame view of the velocity change minus gravity.
 pub fn velocity_increment(samples: &[ImuSample]) -> (Vector3<f64>, f64) {
+    let whole = velocity_increments(samples, &[], f64::INFINITY);
+    whole
+        .first()
+        .map_or((Vector3::zeros(), 0.0), |b| (b.sum, b.span))
+}
+
+/// One block of [`velocity_increments`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Increment {
+    /// Σ ΔR_k f_k dt over the block, in the IMU frame at the first sample of the whole slice.
+    pub sum: Vector3<f64>,
+    /// The block's length, s.
+    pub span: f64,
+    /// The block holds an interval longer than the gap limit: what the IMU did there is not
+    /// known, and `sum` is not its velocity change.
+    pub gap: bool,
+}
+
+/// [`velocity_increment`] block by block: the samples are cut before each index of `cuts`
+/// (increasing, inside the slice), and every block's sum is in the IMU frame at the first
+/// sample, as the whole slice's is. One entry per block, `cuts.len() + 1` in all. Over an
+/// interval longer than `gap_s` the rotation goes on with the mean of the two samples around
+/// it, as the pipeline propagates a gap, and the block is marked.
+pub fn velocity_increments(samples: &[ImuSample], cuts: &[usize], gap_s: f64) -> Vec<Increment> {
+    let empty = Increment {
+        sum: Vector3::zeros(),
+        span: 0.0,
+        gap: false,
+    };
+    let mut out = Vec::with_capacity(cuts.len() + 1);
     let mut dr = Rotation3::identity();
-    let mut sum = Vector3::zeros();
-    let mut span = 0.0;
-    for w in samples.windows(2) {
+    let mut block = empty;
+    let mut next_cut = cuts.iter().copied().peekable();
+    for (k, w) in samples.windows(2).enumerate() {
+        if next_cut.next_if(|&c| c <= k).is_some() {
+            out.push(block);
+            block = empty;
+        }
         let dt = w[1].t - w[0].t;
-        sum += dr * w[0].acc * dt;
-        dr *= So3::exp(&(w[0].gyro * dt));
-        span += dt;
+        let gyro = if dt > gap_s {
+            block.gap = true;
+            0.5 * (w[0].gyro + w[1].gyro)
+        } else {
+            block.sum += dr * w[0].acc * dt;
+            w[0].gyro
+        };
+        dr *= So3::exp(&(gyro * dt));
+        block.span += dt;
     }
-    (sum, span)
+    out.push(block);
+    out.extend(next_cut.map(|_| empty));
+    out
 }
 
 /// An initial state given from outside for the vehicle (ground truth in evaluations): its
@@ -391,6 +433,43 @@ mod tests {
         assert!((span - 1.0).abs() < 1e-12);
         // In the frame of the first sample, which is the world's here.
         assert!((sum - world).norm() < 2e-3, "{sum}");
+    }
+
+    #[test]
+    fn velocity_increments_split_the_window_and_mark_a_gap() {
+        // 1 s at 100 Hz turning at 0.5 rad/s, with 0.3 s missing after 0.4 s.
+        let world = Vector3::new(0.3, 0.1, 9.81);
+        let times: Vec<f64> = (0..=100)
+            .map(|k| k as f64 * 0.01)
+            .filter(|t| !(0.405..0.7).contains(t))
+            .collect();
+        let samples: Vec<ImuSample> = times
+            .iter()
+            .map(|&t| {
+                let r = Rotation3::from_euler_angles(0.0, 0.0, 0.5 * t);
+                ImuSample::new(t, Vector3::new(0.0, 0.0, 0.5), r.inverse() * world)
+            })
+            .collect();
+        let cut_at = |t: f64| samples.iter().position(|s| s.t >= t - 1e-9).expect("cut");
+        let cuts = [cut_at(0.2), cut_at(0.7), cut_at(0.9)];
+        let blocks = velocity_increments(&samples, &cuts, 0.05);
+        assert_eq!(blocks.len(), 4);
+        let gaps: Vec<bool> = blocks.iter().map(|b| b.gap).collect();
+        assert_eq!(gaps, [false, true, false, false]);
+        // The blocks without a gap are the world's specific force over their span, in the
+        // first sample's frame (the world's here), through the turn and across the gap.
+        for b in blocks.iter().filter(|b| !b.gap) {
+            assert!((b.sum - world * b.span).norm() < 2e-2 * b.span, "{b:?}");
+        }
+        let total: f64 = blocks.iter().map(|b| b.span).sum();
+        assert!((total - 1.0).abs() < 1e-12);
+        // The block with the gap holds only what was measured (0.2 s … 0.4 s and the held
+        // sample skipped), and a whole-window increment with no gap limit equals the sum.
+        let (whole, span) = velocity_increment(&samples);
+        let sum: Vector3<f64> = blocks.iter().map(|b| b.sum).sum();
+        assert!((span - 1.0).abs() < 1e-12);
+        let held = (whole - sum).norm();
+        assert!(held > 1.0, "the held sample over the gap: {held}");
     }
 
     #[test]
