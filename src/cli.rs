@@ -814,7 +814,7 @@ fn demo(a: DemoArgs) -> Result<()> {
 /// The slip feed where it matters: the handling drive (brush tyres, bends up to the friction
 /// limit, a circle, a drift) with the oracle's profiles and with the daemon's detector.
 fn demo_handling(a: &DemoArgs) -> Result<()> {
-    let tyres = crate::sim::Tyres::default();
+    let tyres = crate::sim::Tyres::drawn(a.seed);
     let scenario = crate::sim::handling_drive(tyres, a.seed)?;
     // Its own IMU mounting: another car, or the same IMU mounted again.
     let imu = demo_imu(a.seed ^ 0x4841_4e44);
@@ -830,9 +830,11 @@ fn demo_handling(a: &DemoArgs) -> Result<()> {
         .map(|v| v.y.atan2(v.x).to_degrees().abs())
         .fold(0.0, f64::max);
     println!(
-        "simulated a {:.0} s handling drive (brush tyres mu {}, bends up to {:.0} % of mu g, a circle, a drift; |beta| up to {peak:.1} deg; IMU mounted off by {}) into {}",
+        "simulated a {:.0} s handling drive (brush tyres mu {}, {:.1} /rad per load, IMU {:.2} m ahead of the rear axle; bends up to {:.0} % of mu g, a circle, a drift; |beta| up to {peak:.1} deg; IMU mounted off by {}) into {}",
         scenario.duration(),
         tyres.mu,
+        tyres.stiffness_per_load,
+        tyres.imu_ahead_of_rear_axle_m,
         100.0 * crate::sim::handling::BEND_GRIP[crate::sim::handling::BEND_GRIP.len() - 1],
         rpy_text(&imu.mounting),
         seq_dir.display()

@@ -163,7 +163,10 @@ impl MountingConfig {
 pub struct SlipConfig {
     /// Start value of d, m (the IMU's distance ahead of the rear axle, when known).
     pub lever_m: f64,
-    /// Start value of k, degrees of slip per m/s² of centripetal acceleration.
+    /// Start value of k, degrees of slip per m/s² of centripetal acceleration. The default is
+    /// a passenger car's: its rear tyres slip outward by a/(g c), with c ≈ 17 /rad of cornering
+    /// stiffness per load (12–20 for road tyres), −0.34°/(m/s²). Every car slides out of its
+    /// turns; 0 would say it does not.
     pub compliance_deg_per_mps2: f64,
     /// Prior 1-σ of d, m (0: held).
     pub lever_prior_m: f64,
@@ -190,7 +193,7 @@ impl Default for SlipConfig {
     fn default() -> Self {
         Self {
             lever_m: 0.0,
-            compliance_deg_per_mps2: 0.0,
+            compliance_deg_per_mps2: -0.34,
             lever_prior_m: 1.0,
             compliance_prior_deg_per_mps2: 0.5,
             reference: SlipReference::Imu,

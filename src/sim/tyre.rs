@@ -56,6 +56,20 @@ impl Default for Tyres {
 }
 
 impl Tyres {
+    /// Another car's: cornering stiffness per load drawn in 12–20 /rad (road tyres) and the
+    /// IMU 0.3–2.0 m ahead of the rear axle, on dry asphalt; the same seed, the same car.
+    /// The filter's slip model starts from a typical car (17 /rad, the IMU on the axle), so a
+    /// drawn car is one it has to learn.
+    pub fn drawn(seed: u64) -> Self {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x0054_5952_4553);
+        Self {
+            stiffness_per_load: rng.random_range(12.0..=20.0),
+            mu: 0.9,
+            imu_ahead_of_rear_axle_m: rng.random_range(0.3..=2.0),
+        }
+    }
+
     /// Rear-axle slip angle α (rad, signed as `a_lat`: positive turning left) at lateral
     /// acceleration `a_lat` (m/s²).
     pub fn rear_slip(&self, a_lat: f64) -> f64 {
@@ -96,6 +110,25 @@ impl Tyres {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_drawn_car_is_a_valid_road_car_and_the_seed_picks_it() {
+        let cars: Vec<Tyres> = (0..50).map(Tyres::drawn).collect();
+        for t in &cars {
+            assert!(t.invalid().is_none(), "{t:?}");
+            assert!((12.0..=20.0).contains(&t.stiffness_per_load), "{t:?}");
+            assert!((0.3..=2.0).contains(&t.imu_ahead_of_rear_axle_m), "{t:?}");
+        }
+        assert_eq!(Tyres::drawn(7), Tyres::drawn(7));
+        assert_ne!(Tyres::drawn(7), Tyres::drawn(8));
+        // The range is used: soft and stiff cars, the IMU near and far from the axle.
+        let c: Vec<f64> = cars.iter().map(|t| t.stiffness_per_load).collect();
+        let b: Vec<f64> = cars.iter().map(|t| t.imu_ahead_of_rear_axle_m).collect();
+        let span = |x: &[f64]| {
+            x.iter().copied().fold(f64::MIN, f64::max) - x.iter().copied().fold(f64::MAX, f64::min)
+        };
+        assert!(span(&c) > 6.0 && span(&b) > 1.2, "{c:?} {b:?}");
+    }
 
     #[test]
     fn the_brush_tyre_is_linear_at_first_and_saturates_at_its_sliding_angle() {
