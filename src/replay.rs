@@ -11,8 +11,6 @@ use crate::detector::oracle::OracleDetector;
 use crate::detector::{Detector, NoDetector, Thresholds};
 use crate::eval::TrajPoint;
 use crate::nav::imu::GRAVITY;
-#[cfg(test)]
-use crate::nav::init::velocity_increment;
 use crate::nav::init::{given_state, velocity_increments, Alignment, Levelling};
 use crate::nav::still::RestSignature;
 use crate::pipeline::{
@@ -456,6 +454,7 @@ mod tests {
     use super::*;
     use crate::dataset::{GtSample, Rejections};
     use crate::nav::imu::ImuSample;
+    use crate::nav::init::velocity_increment;
     use nalgebra::UnitQuaternion;
 
     /// A drive that starts braking at 2 m/s², an IMU tilted by (1°, −2°, 0), and a 0.3 s gap
