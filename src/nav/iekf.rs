@@ -746,8 +746,8 @@ impl Iekf {
 
         // Joseph form P⁺ = (I − KH) P (I − KH)ᵀ + K N Kᵀ, expanded with U = P Hᵀ and
         // S = H P Hᵀ + N to two rank-M products: P⁺ = P − K Uᵀ − (U − K S) Kᵀ. With the exact
-        // gain U − K S is zero; computed, it is what keeps P⁺ symmetric positive through the
-        // gain's rounding, as the Joseph form does.
+        // gain U − K S is zero; what the computed gain leaves there is its rounding, which the
+        // Joseph form corrects to first order (the short form P − K Uᵀ would not).
         let residual = pht - k * s;
         self.p -= k * pht.transpose() + residual * k.transpose();
         self.symmetrise();
