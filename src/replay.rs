@@ -238,7 +238,8 @@ pub const LEVELLING_BLOCK_S: f64 = 0.1;
 /// which tilted the levelling by 0.3° and 1.6°). The window then runs on until it holds
 /// LEVELLING_S without gaps, up to 3 × LEVELLING_S.
 fn truth_levelling(seq: &Sequence, t0: f64, gap_s: f64) -> Option<Levelling> {
-    let end = seq.imu.partition_point(|s| s.t <= t0 + 3.0 * LEVELLING_S);
+    let horizon = t0 + 3.0 * LEVELLING_S;
+    let end = seq.imu.partition_point(|s| s.t <= horizon);
     let imu = seq.imu.get(..end)?;
     // Block edges: IMU samples LEVELLING_BLOCK_S apart, each with the truth nearest it when
     // that is within half the IMU's usual sample interval (5 ms at least).

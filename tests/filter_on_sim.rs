@@ -11,7 +11,7 @@ use rinsw::nav::iekf::{
     Cov, FilterConfig, Iekf, ImuInput, MeasurementNoise, MountingConfig, NavState, ProcessNoise,
     SlipConfig, SlipModel, BA, BG, COMPLIANCE, DIM, LEVER, MOUNT,
 };
-use rinsw::nav::imu::MotionFlags;
+use rinsw::nav::imu::{MotionFlags, GRAVITY};
 use rinsw::nav::lie::{Se23, So3, Tangent9};
 use rinsw::sim::{simulate, urban_drive, ImuErrors, SimDrive, TruthState};
 
@@ -149,6 +149,11 @@ fn matched_errors(q: &ProcessNoise, b0: &SVector<f64, DIM>) -> ImuErrors {
     }
 }
 
+/// An error drawn from N(0, L Lᵀ), L the Cholesky factor of P0.
+fn drawn_error(l0: &Cov, rng: &mut StdRng) -> SVector<f64, DIM> {
+    l0 * SVector::<f64, DIM>::from_fn(|_, _| StandardNormal.sample(rng))
+}
+
 /// The initial estimate: the truth moved by the error `e0` (biases start at zero). The true
 /// mounting is square (R_c = I = R̂_c exp(δφ_c)); the true slip model is `slip`.
 fn perturbed_start(truth: &TruthState, e0: &SVector<f64, DIM>, slip: SlipModel) -> NavState {
@@ -184,13 +189,11 @@ fn monte_carlo_nees_is_inside_the_95_percent_band() {
     for r in 0..runs {
         let mut rng = StdRng::seed_from_u64(100 + r);
         // The simulated IMU starts with biases drawn from P0 too.
-        let b0: SVector<f64, DIM> =
-            l0 * SVector::<f64, DIM>::from_fn(|_, _| StandardNormal.sample(&mut rng));
+        let b0 = drawn_error(&l0, &mut rng);
         let errors = matched_errors(&q, &b0);
         let drive = simulate(&scenario, 100.0, &errors, 1000 + r).expect("simulation");
         // Initial estimate: the truth moved by an error drawn from P0 (biases start at zero).
-        let e0: SVector<f64, DIM> =
-            l0 * SVector::<f64, DIM>::from_fn(|_, _| StandardNormal.sample(&mut rng));
+        let e0 = drawn_error(&l0, &mut rng);
         // The true slip model is d = k = 0.
         let x0 = perturbed_start(&drive.truth[0], &e0, SlipModel::default());
         let filter = Iekf::new(x0, p0, cfg);
@@ -274,7 +277,7 @@ fn monte_carlo_slip_sigma_on_the_handling_drive_is_not_overconfident() {
     // 0.02 g) and `model_sigma_deg_per_g2` (the angle's growth with the square of
     // the centripetal acceleration, above 0.2 g), measured rather than assumed, as Q is.
     let clean = simulate(&scenario, 100.0, &ImuErrors::none(), 1).expect("simulation");
-    let g = 9.80665;
+    let g = -GRAVITY.z;
     let (mut gentle, mut n_gentle, mut hard, mut a4) = (0.0, 0usize, 0.0, 0.0);
     for (s, u) in clean.truth.iter().zip(&clean.imu_clean) {
         let vb = s.body_velocity();
@@ -309,8 +312,7 @@ fn monte_carlo_slip_sigma_on_the_handling_drive_is_not_overconfident() {
     let mut peak: f64 = 0.0;
     for r in 0..runs {
         let mut rng = StdRng::seed_from_u64(300 + r);
-        let b0: SVector<f64, DIM> =
-            l0 * SVector::<f64, DIM>::from_fn(|_, _| StandardNormal.sample(&mut rng));
+        let b0 = drawn_error(&l0, &mut rng);
         let errors = matched_errors(&q, &b0);
         let drive = simulate(&scenario, 100.0, &errors, 3000 + r).expect("simulation");
         if r == 0 {
@@ -320,8 +322,7 @@ fn monte_carlo_slip_sigma_on_the_handling_drive_is_not_overconfident() {
                 .collect();
             sum = vec![0.0; checkpoints.len()];
         }
-        let e0: SVector<f64, DIM> =
-            l0 * SVector::<f64, DIM>::from_fn(|_, _| StandardNormal.sample(&mut rng));
+        let e0 = drawn_error(&l0, &mut rng);
         let x0 = perturbed_start(&drive.truth[0], &e0, true_slip);
         let mut filter = Iekf::new(x0, p0, cfg);
         for n in 1..drive.truth.len() {

@@ -859,7 +859,7 @@ impl Iekf {
         let mut var = (j * self.p * j.transpose())[0];
         if no_slip {
             let slip = &self.cfg.slip;
-            let lateral_g = w_c.z * v_c.x / GRAVITY.norm();
+            let lateral_g = w_c.z * v_c.x / -GRAVITY.z;
             let saturation = slip.model_sigma_deg_per_g2.to_radians() * lateral_g * lateral_g;
             var += (g[1] * slip.model_sigma_mps).powi(2) + saturation.powi(2);
         }
