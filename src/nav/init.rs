@@ -12,8 +12,7 @@
 
 use super::iekf::{Cov, FilterConfig, Iekf, NavState, BA, BG, LEVER, MOUNT, POS, ROT, VEL};
 use super::imu::ImuSample;
-use super::lie::Se23;
-use super::lie::So3;
+use super::lie::{skew, Se23, So3};
 use super::still::{StillConfig, StillWindow};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -155,6 +154,7 @@ impl Alignment {
             let up = Matrix3::from_diagonal(&Vector3::z());
             add_mounting_prior(&mut p, &rot, &prior, &up);
         }
+        tie_to_world(&mut p, &x.chi.v, &x.chi.p);
         (x, p)
     }
 }
@@ -171,6 +171,19 @@ fn imu_attitude(roll: f64, pitch: f64, yaw: f64, mount: &Rotation3<f64>) -> Rota
         imu_yaw += d.sin().atan2(d.cos());
     }
     Rotation3::from_euler_angles(roll, pitch, imu_yaw)
+}
+
+/// Express a covariance built for world-frame errors of v and p (a velocity and a position
+/// known from outside, whatever the attitude) in the right-invariant errors of χ = exp(ξ) χ̂:
+/// v = exp(ξ_R) v̂ + ξ_v ≈ v̂ + ξ_R × v̂ + ξ_v, so ξ_v = δv + v̂× ξ_R, and ξ_p = δp + p̂× ξ_R.
+/// Without this the two would be independent, which says that v and p turn with R: a first
+/// attitude correction (a truth start's levelling, a heading update) would rotate a velocity
+/// known in the world frame (and the position about the origin) by as much.
+fn tie_to_world(p: &mut Cov, v: &Vector3<f64>, pos: &Vector3<f64>) {
+    let mut t = Cov::identity();
+    t.fixed_view_mut::<3, 3>(VEL, ROT).copy_from(&skew(v));
+    t.fixed_view_mut::<3, 3>(POS, ROT).copy_from(&skew(pos));
+    *p = t * *p * t.transpose();
 }
 
 /// The mounting's prior `pc` (about the IMU's axes), and the attitude error it implies: with
@@ -305,12 +318,18 @@ pub fn given_state(
     set_diag(&mut cov, BA, [cfg.sigma_acc_bias * cfg.sigma_acc_bias; 3]);
     set_slip_prior(&mut cov, filter);
     if !mounting.estimated() {
+        // The paper's filter: the IMU's x axis is the direction of travel, and v, p are
+        // left independent of ξ_R (body-frame velocity known), as AI-IMU starts. Tied to
+        // the world, a truth velocity would say where the IMU points, and y_up would tilt
+        // the IMU by the OXTS frame's 0.3–0.7° off the track (41 KITTI drives: 3.46 %
+        // t_rel tied against 3.28 %).
         return (x, cov);
     }
     let prior = Matrix3::identity() * mounting.prior_deg.to_radians().powi(2);
     let Some(l) = level else {
         // The truth's attitude is the vehicle's: the IMU's is off by the whole mounting.
         add_mounting_prior(&mut cov, &imu, &prior, &Matrix3::identity());
+        tie_to_world(&mut cov, &v, &p);
         return (x, cov);
     };
     // The IMU's attitude is as uncertain as the mounting makes it, uncorrelated at first.
@@ -325,6 +344,7 @@ pub fn given_state(
     let wide = prior[(0, 0)].max(cfg.sigma_roll_pitch.powi(2));
     set_diag(&mut cov, ROT, [wide, wide, 100.0 * wide]);
     set_diag(&mut cov, MOUNT, [prior[(0, 0)]; 3]);
+    tie_to_world(&mut cov, &v, &p);
     let mut f = Iekf::new(x, cov, *filter);
     // A tilt of several degrees is too far for one linearised update: the same measurement
     // in steps, each with its share of the information (noise × √steps), re-linearised in
@@ -363,7 +383,8 @@ fn set_diag(p: &mut Cov, at: usize, d: [f64; 3]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nav::imu::{ImuSample, GRAVITY};
+    use crate::nav::iekf::ImuInput;
+    use crate::nav::imu::{ImuSample, MotionFlags, GRAVITY};
     use crate::nav::still::StopFinder;
     use approx::assert_relative_eq;
     use rand::{rngs::StdRng, SeedableRng};
@@ -516,6 +537,28 @@ mod tests {
             s(2)
         );
         assert!(p.cholesky().is_some());
+        // The velocity is the truth's, in the world frame: levelling turned the IMU by the
+        // mounting's 3.6° of tilt, not the velocity with it.
+        assert!((x.chi.v - v).norm() < 1e-3, "{}", x.chi.v - v);
+        // So the IMU's own velocity shows the mounting's pitch, which two seconds of y_up
+        // (the car cruising, level) then finds, without waiting for a speed change.
+        let mut f = Iekf::new(x, p, filter);
+        let u = ImuInput {
+            gyro: Vector3::zeros(),
+            acc: imu.inverse() * -GRAVITY,
+        };
+        let cruise = MotionFlags {
+            vel: false,
+            ang: true,
+            lat: true,
+            up: true,
+        };
+        for _ in 0..200 {
+            f.propagate(&u, 0.01, cruise);
+            f.update(&u, cruise);
+        }
+        let (_, mp, _) = f.x.mount.euler_angles();
+        assert!((mp + 3f64.to_radians()).abs() < 0.3f64.to_radians(), "{mp}");
         // Without a levelling, the truth's attitude is the vehicle's and the IMU's is off by
         // the whole mounting: the start value is the vehicle's, with the prior correlated.
         let (x, p) = given_state(vehicle, v, Vector3::zeros(), &cfg, &filter, None);
