@@ -22,9 +22,10 @@ fn rot(rpy_deg: [f64; 3]) -> Rotation3<f64> {
     Rotation3::from_euler_angles(r, p, y)
 }
 
-/// The final mounting estimate (roll, pitch, yaw in degrees) and the largest heading error of
-/// the reported (vehicle-frame) attitude against the truth, degrees.
-fn run(drive: &std::path::Path, turned: [f64; 3], start: [f64; 3]) -> ([f64; 3], f64) {
+/// The mounting estimate (roll, pitch, yaw in degrees) one minute into the drive and at its
+/// end, and the largest heading error of the reported (vehicle-frame) attitude against the
+/// truth, degrees.
+fn run(drive: &std::path::Path, turned: [f64; 3], start: [f64; 3]) -> ([[f64; 3]; 2], f64) {
     let mut seq = dataset::load(drive).expect("drive");
     seq.mount_imu(&rot(turned));
     let mut cfg = PipelineConfig::default();
@@ -38,13 +39,20 @@ fn run(drive: &std::path::Path, turned: [f64; 3], start: [f64; 3]) -> ([f64; 3],
         &mut |_, _| {},
     )
     .expect("run");
-    let last = r
+    let running: Vec<_> = r
         .outputs
         .iter()
-        .rev()
-        .find(|o| o.status == Status::Running)
-        .expect("ran");
-    let (mr, mp, my) = last.state.mount.euler_angles();
+        .filter(|o| o.status == Status::Running)
+        .collect();
+    let (first, last) = (running.first().expect("ran"), running.last().expect("ran"));
+    let minute = running
+        .iter()
+        .find(|o| o.t >= first.t + 60.0)
+        .expect("a drive of more than a minute");
+    let rpy = |o: &rinsw::pipeline::NavOutput| {
+        let (r, p, y) = o.state.mount.euler_angles();
+        [r, p, y].map(f64::to_degrees)
+    };
     // The heading of what the gateway reports, against the truth, sampled along the drive.
     let mut worst: f64 = 0.0;
     for o in r.outputs.iter().step_by(100) {
@@ -57,19 +65,22 @@ fn run(drive: &std::path::Path, turned: [f64; 3], start: [f64; 3]) -> ([f64; 3],
         let d = yaw - gyaw;
         worst = worst.max(d.sin().atan2(d.cos()).abs().to_degrees());
     }
-    ([mr, mp, my].map(f64::to_degrees), worst)
+    ([rpy(minute), rpy(last)], worst)
 }
 
 #[test]
-fn a_turned_imu_is_found_to_within_half_a_degree_in_roll_and_pitch_and_one_in_yaw() {
-    // Two drives of 2 and 3 minutes.
+fn a_turned_imu_is_found_to_within_half_a_degree_in_roll_and_pitch_and_one_in_yaw_in_a_minute() {
+    // Two drives of 2 and 3 minutes: the estimate is checked one minute in and at the end.
     let Some(root) = shared_data::dir("kitti", "2011_09_30_drive_0033/imu.csv") else {
         return;
     };
     for name in ["2011_09_30_drive_0033", "2011_09_30_drive_0034"] {
         let drive = root.join(name);
         let (square, square_heading) = run(&drive, [0.0; 3], [0.0; 3]);
-        println!("{name}: unturned, the OXTS against the direction of travel: {square:.2?}°");
+        println!(
+            "{name}: unturned, the OXTS against the direction of travel: {:.2?}°",
+            square[1]
+        );
         for (turned, start) in [
             ([2.0, -3.0, 4.0], [0.0; 3]),
             ([-4.0, 2.0, -5.0], [0.0; 3]),
@@ -77,17 +88,19 @@ fn a_turned_imu_is_found_to_within_half_a_degree_in_roll_and_pitch_and_one_in_ya
             ([2.0, -3.0, 4.0], [5.0, -6.0, 7.0]),
         ] {
             let (m, heading) = run(&drive, turned, start);
-            let found: Vec<f64> = (0..3).map(|i| m[i] - square[i]).collect();
-            println!(
-                "{name}: turned {turned:?}, start {start:?}: found {found:.2?}, \
-                 worst heading error {heading:.2}° (unturned {square_heading:.2}°)"
-            );
-            for i in 0..3 {
-                assert!(
-                    (found[i] - turned[i]).abs() <= TOL_DEG[i],
-                    "{name} turned {turned:?} from {start:?}: axis {i} found {:.2}°",
-                    found[i]
+            for (when, (m, square)) in ["at 60 s", "at the end"].iter().zip(m.iter().zip(square)) {
+                let found: Vec<f64> = (0..3).map(|i| m[i] - square[i]).collect();
+                println!(
+                    "{name}: turned {turned:?}, start {start:?}: found {found:.2?} {when}, \
+                     worst heading error {heading:.2}° (unturned {square_heading:.2}°)"
                 );
+                for i in 0..3 {
+                    assert!(
+                        (found[i] - turned[i]).abs() <= TOL_DEG[i],
+                        "{name} turned {turned:?} from {start:?}: axis {i} found {:.2}° {when}",
+                        found[i]
+                    );
+                }
             }
             // What is reported is the vehicle's attitude, not the turned IMU's.
             assert!(
