@@ -669,14 +669,15 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
     }
     let rinsw = runs.last().map(|r| r.counters).unwrap_or_default();
     println!(
-        "samples: accepted {}, rejected {} (non-finite {}, time {}, range {}), gaps {}, updates {}",
+        "samples: accepted {}, rejected {} (non-finite {}, time {}, range {}), gaps {}, updates {}, detected stops refused {}",
         rinsw.accepted,
         rinsw.rejected_nonfinite + rinsw.rejected_time + rinsw.rejected_range,
         rinsw.rejected_nonfinite,
         rinsw.rejected_time,
         rinsw.rejected_range,
         rinsw.gaps,
-        rinsw.updates
+        rinsw.updates,
+        rinsw.stops_refused
     );
     if let Some(([r, p, y], [sr, sp, sy])) = mounting {
         println!(

@@ -136,6 +136,8 @@ pub struct Counters {
     pub gaps: u64,
     pub reinitialisations: u64,
     pub updates: u64,
+    /// Stops the detector flagged that the filter's velocity refuted ([`Pipeline::step`]).
+    pub stops_refused: u64,
 }
 
 /// One output per accepted sample.
@@ -208,6 +210,18 @@ pub struct Pipeline {
     /// of initialisation), not carried over from a state file.
     reference_measured: bool,
     search: StopSearch,
+    stop: StopGate,
+}
+
+/// Where the detector's z^VEL stands with [`Pipeline::gate_stop`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StopGate {
+    /// Not flagged.
+    Moving,
+    /// Flagged, and the filter acts on it.
+    Accepted,
+    /// Flagged, and refused until the flag drops or the static test finds the car still.
+    Refused,
 }
 
 impl Pipeline {
@@ -227,6 +241,7 @@ impl Pipeline {
                 best_log_ratio: f64::INFINITY,
                 ..StopSearch::default()
             },
+            stop: StopGate::Moving,
         }
     }
 
@@ -292,9 +307,9 @@ impl Pipeline {
         self.counters.accepted += 1;
 
         let scores = self.detector.step(s);
-        let flags = self.cfg.thresholds.flags(&scores);
         let mut update_rows = 0;
         let still = self.push_stop_finder(s);
+        let flags = self.gate_stop(self.cfg.thresholds.flags(&scores), still.is_some());
 
         let z = self.measured(flags);
         match (&mut self.filter, self.prev) {
@@ -448,6 +463,36 @@ impl Pipeline {
                 }
             }
         }
+    }
+
+    /// A detected stop that the filter's own velocity refutes is refused, as a whole: from
+    /// the sample the detector flags it until it lets go, z^VEL is cleared (no freeze, no
+    /// y_vel). It is judged where it starts ([`Iekf::stop_nis`] against
+    /// `[pipeline.filter.measurement] stop_gate_nis`): within a stop the velocity is the
+    /// stop's. A false stop while the car pulls away would otherwise zero a speed of several
+    /// m/s and level the IMU on an accelerating car (1.5 m/s² is a 9° tilt), and the velocity
+    /// would run away from there. The static test overrules the refusal: a window it finds
+    /// still is a stop whatever the filter believes (its speed may be confidently wrong).
+    fn gate_stop(&mut self, mut flags: MotionFlags, still: bool) -> MotionFlags {
+        if !flags.vel {
+            self.stop = StopGate::Moving;
+            return flags;
+        }
+        if self.stop == StopGate::Moving {
+            let gate = self.cfg.filter.measurement.stop_gate_nis;
+            let refuted = self.filter.as_ref().is_some_and(|f| f.stop_nis() > gate);
+            self.stop = if refuted {
+                self.counters.stops_refused += 1;
+                StopGate::Refused
+            } else {
+                StopGate::Accepted
+            };
+        }
+        if self.stop == StopGate::Refused && still {
+            self.stop = StopGate::Accepted;
+        }
+        flags.vel &= self.stop == StopGate::Accepted;
+        flags
     }
 
     /// The flags the filter acts on: none in pure integration.
@@ -604,6 +649,108 @@ mod tests {
         let search = *p.stop_search();
         assert!(search.still >= 1 && search.windows > search.still);
         assert_eq!(p.reference().map(|r| r.t), Some(al.t_end));
+    }
+
+    /// Flags a stop (z^VEL) over `[from, to)`, nothing else.
+    struct StopBetween(f64, f64);
+
+    impl Detector for StopBetween {
+        fn name(&self) -> &str {
+            "test"
+        }
+        fn step(&mut self, s: &ImuSample) -> Scores {
+            let vel = s.t >= self.0 && s.t < self.1;
+            Scores::from_flags(MotionFlags {
+                vel,
+                ..MotionFlags::NONE
+            })
+        }
+        fn reset(&mut self) {}
+        fn set_reference(&mut self, _r: &RestSignature) {}
+    }
+
+    /// Cruising east at 10 m/s, sure of it, with a detector that calls a stop over
+    /// [from, to).
+    fn cruise_with_stop(cfg: PipelineConfig, from: f64, to: f64) -> Pipeline {
+        let x = NavState {
+            chi: crate::nav::lie::Se23::new(
+                Rotation3::identity(),
+                Vector3::new(10.0, 0.0, 0.0),
+                Vector3::zeros(),
+            ),
+            gyro_bias: Vector3::zeros(),
+            acc_bias: Vector3::zeros(),
+            mount: Rotation3::identity(),
+            slip: Default::default(),
+        };
+        // Its speed to 0.3 m/s: a stop is 30σ away.
+        let mut p0 = Cov::identity() * 1e-4;
+        p0.fixed_view_mut::<3, 3>(crate::nav::iekf::VEL, crate::nav::iekf::VEL)
+            .fill_diagonal(0.09);
+        let init = InitMode::Given(Box::new((x, p0)));
+        Pipeline::new(cfg, Box::new(StopBetween(from, to)), init)
+    }
+
+    /// Road vibration: a specific force the static test cannot call still.
+    fn vibrating(t: f64) -> ImuSample {
+        let mut s = rest(t);
+        s.acc.x = (t * 7.0).sin();
+        s
+    }
+
+    #[test]
+    fn a_stop_the_filters_speed_refutes_is_refused_as_a_whole() {
+        let mut p = cruise_with_stop(PipelineConfig::default(), 1.0, 2.0);
+        let mut during = Vec::new();
+        for k in 0..300 {
+            let out = p.step(&vibrating(k as f64 * 0.01)).expect("valid");
+            if (1.0..2.0).contains(&out.t) {
+                during.push(out.flags.vel);
+            }
+        }
+        assert_eq!(p.counters().stops_refused, 1);
+        assert!(during.iter().all(|v| !v), "z^VEL reaches the filter");
+        // Neither frozen nor zeroed: still cruising.
+        let f = p.filter().expect("running");
+        assert!((f.x.chi.v.x - 10.0).abs() < 0.5, "{}", f.x.chi.v);
+        assert!((f.x.chi.p.x - 30.0).abs() < 1.0, "{}", f.x.chi.p);
+        // With the gate off (the paper's behaviour), the same stop is taken.
+        let mut cfg = PipelineConfig::default();
+        cfg.filter.measurement.stop_gate_nis = f64::INFINITY;
+        let mut p = cruise_with_stop(cfg, 1.0, 2.0);
+        for k in 0..300 {
+            p.step(&vibrating(k as f64 * 0.01)).expect("valid");
+        }
+        assert_eq!(p.counters().stops_refused, 0);
+        let f = p.filter().expect("running");
+        assert!(
+            f.x.chi.v.x < 5.0,
+            "the stop zeroed the speed: {}",
+            f.x.chi.v
+        );
+    }
+
+    #[test]
+    fn the_static_test_overrules_a_refused_stop() {
+        // The filter believes the car cruises on, but the IMU is still from 1 s on (its speed
+        // is confidently wrong): once the static test finds a still window, the stop holds.
+        let mut p = cruise_with_stop(PipelineConfig::default(), 1.0, 4.0);
+        let mut first_taken = None;
+        for k in 0..400 {
+            let t = k as f64 * 0.01;
+            let s = if t < 1.0 { vibrating(t) } else { rest(t) };
+            let out = p.step(&s).expect("valid");
+            if out.flags.vel && first_taken.is_none() {
+                first_taken = Some(t);
+            }
+        }
+        assert_eq!(p.counters().stops_refused, 1);
+        let t = first_taken.expect("the stop was taken");
+        // One static window (min_stop_s) after the IMU went still.
+        let min = InitConfig::default().min_stop_s;
+        assert!((t - 1.0 - min).abs() < 0.05, "taken at {t}");
+        let f = p.filter().expect("running");
+        assert!(f.x.chi.v.norm() < 1.0, "{}", f.x.chi.v);
     }
 
     /// Records the references it is given; detects nothing.

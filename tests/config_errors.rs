@@ -156,6 +156,20 @@ fn negative_and_zero_rates_are_rejected() {
         m.starts_with("config: pipeline.filter.measurement.lat: must be a positive number"),
         "{m}"
     );
+    for bad in ["0.0", "-3", "nan"] {
+        let m = msg(&format!(
+            "[pipeline.filter.measurement]\nstop_gate_nis = {bad}"
+        ));
+        assert!(
+            m.starts_with(
+                "config: pipeline.filter.measurement.stop_gate_nis: must be a positive number"
+            ),
+            "{m}"
+        );
+    }
+    // inf turns the gate off, and is a valid setting.
+    let cfg = Config::from_toml_str("[pipeline.filter.measurement]\nstop_gate_nis = inf");
+    assert!(cfg.is_ok_and(|c| c.pipeline.filter.measurement.stop_gate_nis.is_infinite()));
     let m = msg("[pipeline.filter.process]\ngyro = -0.01");
     assert!(
         m.starts_with("config: pipeline.filter.process.gyro: must be a standard deviation"),

@@ -97,6 +97,15 @@ pub(super) fn check(c: &Config) -> Vec<(String, String)> {
             "a standard deviation",
         );
     }
+    if n.stop_gate_nis.is_nan() || n.stop_gate_nis <= 0.0 {
+        v.bad(
+            "pipeline.filter.measurement.stop_gate_nis",
+            format!(
+                "must be a positive number (a χ² bound; inf accepts every stop), got {}",
+                n.stop_gate_nis
+            ),
+        );
+    }
     let i = &p.init;
     v.positive("pipeline.init.min_stop_s", i.min_stop_s, "seconds");
     v.positive(

@@ -217,6 +217,7 @@ fn pipeline_loop(
     let mut running = false;
     // Sample time of the last "still waiting for a stop" message.
     let mut last_wait_note: Option<f64> = None;
+    let mut refused_seen = 0;
     let tick = ping
         .unwrap_or(Duration::from_millis(500))
         .min(Duration::from_millis(500));
@@ -244,6 +245,7 @@ fn pipeline_loop(
                     ready = true;
                 }
                 note_initialisation(gateway, &mut running, &mut last_wait_note);
+                note_refused_stop(gateway, &mut refused_seen);
                 if send {
                     // Stamped with the receive time of the frame that completed the sample.
                     if tx.send((t_rx, *gateway.frames())).is_err() {
@@ -299,6 +301,20 @@ fn note_initialisation(gateway: &Gateway, running: &mut bool, last_note: &mut Op
             );
         }
         *last_note = Some(out.t);
+    }
+}
+
+/// Say when the pipeline refuses a stop the detector flagged (its speed refutes it).
+fn note_refused_stop(gateway: &Gateway, seen: &mut u64) {
+    let refused = gateway.pipeline_counters().stops_refused;
+    if refused > *seen {
+        let t = gateway.last_output().map_or(f64::NAN, |o| o.t);
+        tracing::warn!(
+            t,
+            refused,
+            "the detector flagged a stop that the filter's speed refutes: refused"
+        );
+        *seen = refused;
     }
 }
 

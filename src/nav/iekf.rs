@@ -101,6 +101,9 @@ pub struct MeasurementNoise {
     pub lat: f64,
     /// σ_up: vertical velocity, m/s.
     pub up: f64,
+    /// The gate on a detected stop: refused when [`Iekf::stop_nis`] exceeds this where the
+    /// stop starts (χ²₁ at 0.999 by default; `inf` accepts every stop, as the paper does).
+    pub stop_gate_nis: f64,
 }
 
 impl Default for MeasurementNoise {
@@ -111,6 +114,7 @@ impl Default for MeasurementNoise {
             ang: 0.04,
             lat: 3.0,
             up: 3.0,
+            stop_gate_nis: 10.83,
         }
     }
 }
@@ -538,6 +542,20 @@ impl Iekf {
             _ => unreachable!("stack_measurements yields 0–6 or 9 rows"),
         }
         m
+    }
+
+    /// How plausible a stop is now: the normalised innovation squared of y_vel's velocity
+    /// row along the vehicle's forward axis e (world frame), (eᵀv̂)² / (eᵀ P_vv e + σ_vel,v²),
+    /// one degree of freedom, to compare with `stop_gate_nis`. A car that the filter sees moving forward at several m/s, with
+    /// a speed it is sure of, cannot be standing still a moment later. (Only the forward
+    /// row: across the car, ξ_v also holds the heading's uncertainty times the speed, which
+    /// says nothing about whether the car moves.)
+    pub fn stop_nis(&self) -> f64 {
+        let e = self.x.vehicle_attitude() * Vector3::x();
+        let speed = e.dot(&self.x.chi.v);
+        let pv = self.p.fixed_view::<3, 3>(VEL, VEL);
+        let s = (e.transpose() * pv * e)[0] + self.cfg.measurement.vel_v.powi(2);
+        speed * speed / s
     }
 
     /// A one-off update of the tilt: the IMU-frame vector `body` is `world` in the world

@@ -536,6 +536,7 @@ fn counters() -> Counters {
         gaps: 7,
         reinitialisations: 100,
         updates: 3,
+        stops_refused: 0,
     }
 }
 
