@@ -474,7 +474,8 @@ impl Pipeline {
     /// would run away from there. The static test overrules the refusal: a window it finds
     /// still is a stop whatever the filter believes (its speed may be confidently wrong).
     fn gate_stop(&mut self, mut flags: MotionFlags, still: bool) -> MotionFlags {
-        if !flags.vel {
+        // (Pure integration acts on no flag: nothing to gate.)
+        if !flags.vel || self.cfg.pure_integration {
             self.stop = StopGate::Moving;
             return flags;
         }
