@@ -597,4 +597,36 @@ mod tests {
         assert!(p[(ROT, MOUNT)].abs() < 1e-12 && p[(ROT + 1, MOUNT + 1)].abs() < 1e-12);
         assert!(p.cholesky().is_some());
     }
+
+    #[test]
+    fn a_heading_fix_after_a_stop_start_far_from_the_origin_leaves_the_position_alone() {
+        // Re-initialised on a stop 2 km out (after a long gap): the position is known in the
+        // world frame, so a correction of the heading turns the vehicle, not its position
+        // about the origin (by 2 km × 3° = 105 m, were p tied to R).
+        let cfg = InitConfig::default();
+        let filter = FilterConfig::default();
+        let imu = deg(0.5, -1.0, 40.0);
+        let al = Alignment {
+            t_end: 2.0,
+            duration_s: 1.5,
+            samples: 150,
+            mean_acc: imu.inverse() * -GRAVITY,
+            mean_gyro: Vector3::zeros(),
+        };
+        let at = Vector3::new(1500.0, -1300.0, 20.0);
+        let (x, p) = al.initial_state(40f64.to_radians(), at, &cfg, &filter);
+        let mut f = Iekf::new(x, p, filter);
+        f.update_vehicle_attitude(&deg(0.0, 0.0, 43.0), &[(Vector3::z(), 1e-3)]);
+        let (_, _, yaw) = f.x.vehicle_attitude().euler_angles();
+        assert!(
+            (yaw.to_degrees() - 43.0).abs() < 0.1,
+            "{}",
+            yaw.to_degrees()
+        );
+        assert!(
+            (f.x.chi.p - at).norm() < 0.01,
+            "moved by {}",
+            f.x.chi.p - at
+        );
+    }
 }
