@@ -220,7 +220,8 @@ enum StopGate {
     Moving,
     /// Flagged, and the filter acts on it.
     Accepted,
-    /// Flagged, and refused until the flag drops or the static test finds the car still.
+    /// Flagged, and refused until the flag drops, the filter's speed comes down to a stop,
+    /// or the static test finds the car still.
     Refused,
 }
 
@@ -465,33 +466,35 @@ impl Pipeline {
         }
     }
 
-    /// A detected stop that the filter's own velocity refutes is refused, as a whole: from
-    /// the sample the detector flags it until it lets go, z^VEL is cleared (no freeze, no
-    /// y_vel). It is judged where it starts ([`Iekf::stop_nis`] against
-    /// `[pipeline.filter.measurement] stop_gate_nis`): within a stop the velocity is the
-    /// stop's. A false stop while the car pulls away would otherwise zero a speed of several
-    /// m/s and level the IMU on an accelerating car (1.5 m/s² is a 9° tilt), and the velocity
-    /// would run away from there. The static test overrules the refusal: a window it finds
-    /// still is a stop whatever the filter believes (its speed may be confidently wrong).
+    /// A detected stop that the filter's own velocity refutes is refused: from the sample
+    /// the detector flags it, z^VEL is cleared (no freeze, no y_vel) until the flag drops, or
+    /// until the stop becomes believable. It is judged where it starts ([`Iekf::stop_nis`]
+    /// against `[pipeline.filter.measurement] stop_gate_nis`), and while refused at every
+    /// sample: a stop called early, while the car still brakes, is taken once the filter's
+    /// speed (not frozen meanwhile) has come down to it. Once taken, a stop holds until the
+    /// flag drops: within it the velocity is the stop's. A false stop while the car pulls away
+    /// would otherwise zero a speed of several m/s and level the IMU on an accelerating car
+    /// (1.5 m/s² is a 9° tilt), and the velocity would run away from there. The static test
+    /// overrules a refusal too: a window it finds still is a stop whatever the filter believes
+    /// (its speed may be confidently wrong).
     fn gate_stop(&mut self, mut flags: MotionFlags, still: bool) -> MotionFlags {
         // (Pure integration acts on no flag: nothing to gate.)
         if !flags.vel || self.cfg.pure_integration {
             self.stop = StopGate::Moving;
             return flags;
         }
-        if self.stop == StopGate::Moving {
-            let gate = self.cfg.filter.measurement.stop_gate_nis;
-            let refuted = self.filter.as_ref().is_some_and(|f| f.stop_nis() > gate);
-            self.stop = if refuted {
+        let gate = self.cfg.filter.measurement.stop_gate_nis;
+        // (A stop taken is not judged again.)
+        let refuted = self.stop != StopGate::Accepted
+            && self.filter.as_ref().is_some_and(|f| f.stop_nis() > gate);
+        self.stop = match self.stop {
+            StopGate::Moving if refuted => {
                 self.counters.stops_refused += 1;
                 StopGate::Refused
-            } else {
-                StopGate::Accepted
-            };
-        }
-        if self.stop == StopGate::Refused && still {
-            self.stop = StopGate::Accepted;
-        }
+            }
+            StopGate::Refused if refuted && !still => StopGate::Refused,
+            _ => StopGate::Accepted,
+        };
         flags.vel &= self.stop == StopGate::Accepted;
         flags
     }
@@ -700,7 +703,7 @@ mod tests {
     }
 
     #[test]
-    fn a_stop_the_filters_speed_refutes_is_refused_as_a_whole() {
+    fn a_stop_the_filters_speed_refutes_is_refused_while_it_does() {
         let mut p = cruise_with_stop(PipelineConfig::default(), 1.0, 2.0);
         let mut during = Vec::new();
         for k in 0..300 {
@@ -729,6 +732,34 @@ mod tests {
             "the stop zeroed the speed: {}",
             f.x.chi.v
         );
+    }
+
+    #[test]
+    fn a_stop_called_while_the_car_still_brakes_is_taken_once_its_speed_is_down() {
+        // Braking at 3 m/s² from 10 m/s (standing from 3.33 s on), and the detector calls the
+        // stop at 1 s, at 7 m/s. The IMU keeps shaking: the static test never finds it still.
+        let mut p = cruise_with_stop(PipelineConfig::default(), 1.0, 8.0);
+        let stopped_at = 10.0 / 3.0;
+        let mut first_taken = None;
+        for k in 0..800 {
+            let t = k as f64 * 0.01;
+            let mut s = vibrating(t);
+            if t < stopped_at {
+                s.acc.x -= 3.0;
+            }
+            let out = p.step(&s).expect("valid");
+            if out.flags.vel && first_taken.is_none() {
+                first_taken = Some((t, p.filter().map(|f| f.x.chi.v.x)));
+            }
+        }
+        assert_eq!(p.counters().stops_refused, 1);
+        let (t, v) = first_taken.expect("the stop was taken");
+        // Taken before the car stands, once speed² / (σ² + σ_vel,v²) ≤ 10.83: about 3.5 m/s.
+        let v = v.expect("running");
+        assert!(t > 1.0 && t < stopped_at, "taken at {t}");
+        assert!(v > 1.0 && v < 4.0, "taken at {v} m/s");
+        let f = p.filter().expect("running");
+        assert!(f.x.chi.v.norm() < 0.3, "{}", f.x.chi.v);
     }
 
     #[test]

@@ -101,8 +101,8 @@ pub struct MeasurementNoise {
     pub lat: f64,
     /// σ_up: vertical velocity, m/s.
     pub up: f64,
-    /// The gate on a detected stop: refused when [`Iekf::stop_nis`] exceeds this where the
-    /// stop starts (χ²₁ at 0.999 by default; `inf` accepts every stop, as the paper does).
+    /// The gate on a detected stop: refused while [`Iekf::stop_nis`] exceeds this, until the
+    /// stop is taken (χ²₁ at 0.999 by default; `inf` accepts every stop, as the paper does).
     pub stop_gate_nis: f64,
 }
 
