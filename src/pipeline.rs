@@ -487,12 +487,13 @@ impl Pipeline {
         // (A stop taken is not judged again.)
         let refuted = self.stop != StopGate::Accepted
             && self.filter.as_ref().is_some_and(|f| f.stop_nis() > gate);
+        let refused = refuted && !still;
         self.stop = match self.stop {
-            StopGate::Moving if refuted => {
+            StopGate::Moving if refused => {
                 self.counters.stops_refused += 1;
                 StopGate::Refused
             }
-            StopGate::Refused if refuted && !still => StopGate::Refused,
+            StopGate::Refused if refused => StopGate::Refused,
             _ => StopGate::Accepted,
         };
         flags.vel &= self.stop == StopGate::Accepted;
