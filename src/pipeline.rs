@@ -136,7 +136,9 @@ pub struct Counters {
     pub gaps: u64,
     pub reinitialisations: u64,
     pub updates: u64,
-    /// Stops the detector flagged that the filter's velocity refuted ([`Pipeline::step`]).
+    /// Stops the detector flagged that the filter's speed refuted where they started
+    /// ([`Pipeline::step`]). Some are taken later: once the speed has come down to a stop, or
+    /// the static test finds the car still.
     pub stops_refused: u64,
 }
 
@@ -160,6 +162,9 @@ pub struct NavOutput {
     pub slip: f64,
     pub sigma_slip: f64,
     pub scores: Scores,
+    /// The profiles the filter acted on: the detector's decisions, with a stop the filter
+    /// refused ([`Pipeline::step`]) cleared. On CAN, `ZeroVel` is 0 there while `ScoreVel`
+    /// is high.
     pub flags: MotionFlags,
     /// The interval before this sample was a gap.
     pub gap: bool,
@@ -478,8 +483,10 @@ impl Pipeline {
     /// overrules a refusal too: a window it finds still is a stop whatever the filter believes
     /// (its speed may be confidently wrong).
     fn gate_stop(&mut self, mut flags: MotionFlags, still: bool) -> MotionFlags {
-        // (Pure integration acts on no flag: nothing to gate.)
-        if !flags.vel || self.cfg.pure_integration {
+        // (Pure integration acts on no flag: nothing to gate. Before the filter exists there
+        // is nothing to judge with, and nothing acts on the flag: the stop is judged at the
+        // first sample that has a filter.)
+        if !flags.vel || self.cfg.pure_integration || self.filter.is_none() {
             self.stop = StopGate::Moving;
             return flags;
         }
@@ -733,6 +740,19 @@ mod tests {
             "the stop zeroed the speed: {}",
             f.x.chi.v
         );
+    }
+
+    #[test]
+    fn a_stop_flagged_from_the_first_sample_is_judged_once_there_is_a_filter() {
+        // A given start at 10 m/s whose very first sample is flagged: the filter is built on
+        // that sample, and the stop is judged at the next one.
+        let mut p = cruise_with_stop(PipelineConfig::default(), 0.0, 1.0);
+        for k in 0..200 {
+            p.step(&vibrating(k as f64 * 0.01)).expect("valid");
+        }
+        assert_eq!(p.counters().stops_refused, 1);
+        let f = p.filter().expect("running");
+        assert!((f.x.chi.v.x - 10.0).abs() < 0.5, "{}", f.x.chi.v);
     }
 
     #[test]

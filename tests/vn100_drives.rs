@@ -1,8 +1,8 @@
 //! The three VN-100 drives of another car (`../shared/data/vn100`: 40 Hz, 1 Hz consumer GPS
 //! truth), IMU mounted by hand for each drive: with the shipped detector and the default
-//! filter (mounting and slip model estimated), the aligned m-ATE stays within 2 % of the
-//! distance on each (#14), and the one stop the detector calls while the car pulls away
-//! (freecode23_2024 at 110 s, at 5 m/s) is refused.
+//! filter (mounting and slip model estimated), the aligned m-ATE stays within 1 % of the
+//! distance on each (#14 asks for 2 %), and the one stop the detector calls while the car
+//! pulls away (freecode23_2024 at 110 s, at 5 m/s) is refused.
 
 mod shared_data;
 
@@ -41,7 +41,9 @@ fn every_vn100_drive_stays_within_two_percent_of_its_distance() {
             100.0 * share,
             r.counters.stops_refused
         );
-        assert!(share <= 0.02, "{name}: {:.2} %", 100.0 * share);
+        // (#14 asks for 2 %; measured 0.38–0.59 %, and 2.0 % on freecode23 with its false stop
+        // taken: 1 % tells the two apart.)
+        assert!(share <= 0.01, "{name}: {:.2} %", 100.0 * share);
         if name == "freecode23_2024" {
             assert_eq!(r.counters.stops_refused, 1, "{name}");
             // Taken, the same stop zeroes 5 m/s and levels the IMU on a car accelerating at

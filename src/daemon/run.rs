@@ -312,7 +312,7 @@ fn note_refused_stop(gateway: &Gateway, seen: &mut u64) {
         tracing::warn!(
             t,
             refused,
-            "the detector flagged a stop that the filter's speed refutes: refused"
+            "the detector flagged a stop that the filter's speed refutes: held back until it is believable"
         );
         *seen = refused;
     }

@@ -545,11 +545,13 @@ impl Iekf {
     }
 
     /// How plausible a stop is now: the normalised innovation squared of y_vel's velocity
-    /// row along the vehicle's forward axis e (world frame), (eᵀv̂)² / (eᵀ P_vv e + σ_vel,v²),
-    /// one degree of freedom, to compare with `stop_gate_nis`. A car that the filter sees moving forward at several m/s, with
-    /// a speed it is sure of, cannot be standing still a moment later. (Only the forward
-    /// row: across the car, ξ_v also holds the heading's uncertainty times the speed, which
-    /// says nothing about whether the car moves.)
+    /// rows projected on the vehicle's forward axis e (world frame), (eᵀv̂)² / (eᵀ P_vv e +
+    /// σ_vel,v²), one degree of freedom, to compare with `stop_gate_nis`. A car that the
+    /// filter sees moving forward at several m/s, with a speed it is sure of, cannot be
+    /// standing still a moment later. (Only the forward row: across the car, ξ_v also holds
+    /// the heading's uncertainty times the speed, which says nothing about whether the car
+    /// moves.) With σ_vel,v = 1 m/s and the default bound, no stop slower than √10.83 ≈
+    /// 3.3 m/s is ever refused.
     pub fn stop_nis(&self) -> f64 {
         let e = self.x.vehicle_attitude() * Vector3::x();
         let speed = e.dot(&self.x.chi.v);

@@ -446,3 +446,30 @@ fn where_the_tyres_grip_the_slip_angle_is_the_models_with_its_own_sigma() {
     let want = (s_grip * s_grip + 0.002f64.powi(2)).sqrt();
     assert!((s_d - want).abs() < 0.01 * want, "{s_d} vs {want}");
 }
+
+#[test]
+fn the_stop_nis_is_y_vels_velocity_rows_along_the_vehicles_forward_axis() {
+    // A turned IMU in a turned mounting, moving 8.5 m/s, with a covariance of no structure.
+    let f = Iekf::new(state(), random_spd(3), FilterConfig::default());
+    let stop = MotionFlags {
+        vel: true,
+        ..MotionFlags::NONE
+    };
+    let mut h = SMatrix::<f64, 9, DIM>::zeros();
+    let mut r = SVector::<f64, 9>::zeros();
+    let mut n = SVector::<f64, 9>::zeros();
+    f.stack_measurements(&input(), stop, &mut h, &mut r, &mut n);
+    // The three velocity rows (IMU frame), read along an IMU-frame axis u.
+    let along = |u: Vector3<f64>| {
+        let hv = h.fixed_rows::<3>(0);
+        let s = hv * f.p * hv.transpose() + Matrix3::from_diagonal(&n.fixed_rows::<3>(0));
+        let r_u = u.dot(&r.fixed_rows::<3>(0));
+        r_u * r_u / (u.transpose() * s * u)[0]
+    };
+    // The vehicle's forward axis in the IMU frame is R_cᵀ x.
+    let vehicle = along(f.x.mount.inverse() * Vector3::x());
+    assert_relative_eq!(f.stop_nis(), vehicle, max_relative = 1e-9);
+    // Not the IMU's own x axis: the mounting turns it by a few degrees.
+    let imu = along(Vector3::x());
+    assert!((imu - vehicle).abs() > 1e-3 * vehicle, "{imu} {vehicle}");
+}
