@@ -318,11 +318,12 @@ pub fn given_state(
     set_diag(&mut cov, BA, [cfg.sigma_acc_bias * cfg.sigma_acc_bias; 3]);
     set_slip_prior(&mut cov, filter);
     if !mounting.estimated() {
-        // The paper's filter: the IMU's x axis is the direction of travel, and v, p are
-        // left independent of ξ_R (body-frame velocity known), as AI-IMU starts. Tied to
-        // the world, a truth velocity would say where the IMU points, and y_up would tilt
-        // the IMU by the OXTS frame's 0.3–0.7° off the track (41 KITTI drives: 3.46 %
-        // t_rel tied against 3.28 %).
+        // The paper's filter: the IMU's x axis is the direction of travel, and v is left
+        // independent of ξ_R (body-frame velocity known), as AI-IMU starts. Tied to the
+        // world, a truth velocity would say where the IMU points, and y_up would tilt the
+        // IMU by the OXTS frame's 0.3–0.7° off the track (41 KITTI drives: 3.46 % t_rel
+        // tied against 3.28 %). The position has no such reason: it is tied.
+        tie_to_world(&mut cov, &Vector3::zeros(), &p);
         return (x, cov);
     }
     let prior = Matrix3::identity() * mounting.prior_deg.to_radians().powi(2);
@@ -596,6 +597,33 @@ mod tests {
         assert!(p[(ROT + 2, MOUNT + 2)].abs() > 0.5 * p[(MOUNT + 2, MOUNT + 2)]);
         assert!(p[(ROT, MOUNT)].abs() < 1e-12 && p[(ROT + 1, MOUNT + 1)].abs() < 1e-12);
         assert!(p.cholesky().is_some());
+    }
+
+    #[test]
+    fn a_truth_start_far_from_the_origin_keeps_its_position_through_a_heading_fix() {
+        // With the mounting estimated and held (the paper's filter) alike.
+        let cfg = InitConfig::default();
+        let vehicle = deg(0.0, 0.0, 30.0);
+        let v = vehicle * Vector3::new(10.0, 0.0, 0.0);
+        let at = Vector3::new(-800.0, 2500.0, 5.0);
+        for prior_deg in [5.0, 0.0] {
+            let mut filter = FilterConfig::default();
+            filter.mounting.prior_deg = prior_deg;
+            let (x, p) = given_state(vehicle, v, at, &cfg, &filter, None);
+            let mut f = Iekf::new(x, p, filter);
+            f.update_vehicle_attitude(&deg(0.0, 0.0, 32.0), &[(Vector3::z(), 1e-3)]);
+            let (_, _, yaw) = f.x.vehicle_attitude().euler_angles();
+            assert!(
+                (yaw.to_degrees() - 32.0).abs() < 0.1,
+                "{}",
+                yaw.to_degrees()
+            );
+            assert!(
+                (f.x.chi.p - at).norm() < 0.01,
+                "prior {prior_deg}°: moved by {}",
+                f.x.chi.p - at
+            );
+        }
     }
 
     #[test]
