@@ -599,6 +599,23 @@ mod tests {
         assert!(p.cholesky().is_some());
     }
 
+    /// Fix the vehicle's heading to `yaw_deg` (one tight update) and check that the filter
+    /// turned to it without moving from `at`.
+    fn heading_fix_keeps_the_position(f: &mut Iekf, yaw_deg: f64, at: &Vector3<f64>, what: &str) {
+        f.update_vehicle_attitude(&deg(0.0, 0.0, yaw_deg), &[(Vector3::z(), 1e-3)]);
+        let (_, _, yaw) = f.x.vehicle_attitude().euler_angles();
+        assert!(
+            (yaw.to_degrees() - yaw_deg).abs() < 0.1,
+            "{what}: {}",
+            yaw.to_degrees()
+        );
+        assert!(
+            (f.x.chi.p - at).norm() < 0.01,
+            "{what}: moved by {}",
+            f.x.chi.p - at
+        );
+    }
+
     #[test]
     fn a_truth_start_far_from_the_origin_keeps_its_position_through_a_heading_fix() {
         // With the mounting estimated and held (the paper's filter) alike.
@@ -610,19 +627,8 @@ mod tests {
             let mut filter = FilterConfig::default();
             filter.mounting.prior_deg = prior_deg;
             let (x, p) = given_state(vehicle, v, at, &cfg, &filter, None);
-            let mut f = Iekf::new(x, p, filter);
-            f.update_vehicle_attitude(&deg(0.0, 0.0, 32.0), &[(Vector3::z(), 1e-3)]);
-            let (_, _, yaw) = f.x.vehicle_attitude().euler_angles();
-            assert!(
-                (yaw.to_degrees() - 32.0).abs() < 0.1,
-                "{}",
-                yaw.to_degrees()
-            );
-            assert!(
-                (f.x.chi.p - at).norm() < 0.01,
-                "prior {prior_deg}°: moved by {}",
-                f.x.chi.p - at
-            );
+            let what = format!("prior {prior_deg}°");
+            heading_fix_keeps_the_position(&mut Iekf::new(x, p, filter), 32.0, &at, &what);
         }
     }
 
@@ -643,18 +649,6 @@ mod tests {
         };
         let at = Vector3::new(1500.0, -1300.0, 20.0);
         let (x, p) = al.initial_state(40f64.to_radians(), at, &cfg, &filter);
-        let mut f = Iekf::new(x, p, filter);
-        f.update_vehicle_attitude(&deg(0.0, 0.0, 43.0), &[(Vector3::z(), 1e-3)]);
-        let (_, _, yaw) = f.x.vehicle_attitude().euler_angles();
-        assert!(
-            (yaw.to_degrees() - 43.0).abs() < 0.1,
-            "{}",
-            yaw.to_degrees()
-        );
-        assert!(
-            (f.x.chi.p - at).norm() < 0.01,
-            "moved by {}",
-            f.x.chi.p - at
-        );
+        heading_fix_keeps_the_position(&mut Iekf::new(x, p, filter), 43.0, &at, "stop start");
     }
 }
