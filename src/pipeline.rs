@@ -195,8 +195,13 @@ impl StopSearch {
             );
         }
         format!(
-            "no stop found: none of {} windows of {:.1} s was still (the stillest, ending at t = {:.1} s, has log10 R = {:.2}; the static test needs <= {:.2})",
-            self.windows, init.min_stop_s, self.best_t, self.best_log_ratio, init.static_log_ratio
+            "no stop found: none of {} windows of {:.1} s was still (the stillest, ending at t = {:.1} s, has log10 R = {:.2}; the static test needs <= {:.2}, or <= {:.2} where the block means look white)",
+            self.windows,
+            init.min_stop_s,
+            self.best_t,
+            self.best_log_ratio,
+            init.static_log_ratio,
+            init.static_coloured_log_ratio
         )
     }
 }
@@ -263,9 +268,12 @@ impl Pipeline {
         self.reference = Some(r);
     }
 
-    /// The vehicle's at-rest reference: the first still window of this session (the stop the
-    /// filter initialised on, or, after a warm start, the first stop seen), until then the
-    /// state file's. It is not refreshed at later stops: the detector is trained with exactly
+    /// The vehicle's at-rest reference: the first still window of this session whose noise
+    /// is white (the stop the filter initialised on, or, after a warm start, the first stop
+    /// seen), until then the state file's. An IMU that filters its output has none: its
+    /// still windows pass the static test through its coloured-noise branch, and their
+    /// spreads do not mean what the detector was trained on (the detector then runs without a
+    /// reference, as on a drive that never stops). It is not refreshed at later stops: the detector is trained with exactly
     /// this rule (`detector::train::reference_schedule`), and a refresh that followed the
     /// detector's own flags would feed its decisions back into its inputs.
     pub fn reference(&self) -> Option<&RestSignature> {
@@ -419,7 +427,8 @@ impl Pipeline {
         Ok(())
     }
 
-    /// Run the static test on the sample; the session's first still window is the reference.
+    /// Run the static test on the sample; the session's first still window whose noise is
+    /// white is the reference ([`StillWindow::white`]).
     fn push_stop_finder(&mut self, s: &ImuSample) -> Option<StillWindow> {
         let before = self.stops.judged();
         let w = self.stops.push(s);
@@ -433,7 +442,7 @@ impl Pipeline {
         }
         let w = w?;
         self.search.still += 1;
-        if !self.reference_measured {
+        if !self.reference_measured && w.white {
             self.set_reference(RestSignature::from_window(&w));
             self.reference_measured = true;
         }

@@ -184,6 +184,15 @@ fn negative_and_zero_rates_are_rejected() {
             ),
         "{m}"
     );
+    let m = msg("[pipeline.init]\nstatic_coloured_log_ratio = -1\nstatic_white_log_ratio = nan");
+    assert!(
+        m.contains("pipeline.init.static_coloured_log_ratio: must be a positive number")
+            && m.contains("pipeline.init.static_white_log_ratio: must be a positive number"),
+        "{m}"
+    );
+    let cfg =
+        Config::from_toml_str("[pipeline.init]\nstatic_coloured_log_ratio = 1.2").expect("valid");
+    assert_eq!(cfg.pipeline.init.still().coloured_log_ratio, 1.2);
     let m = msg("[pipeline.limits]\ngap_s = nan");
     assert!(
         m.contains("pipeline.limits.gap_s: must be a positive number"),

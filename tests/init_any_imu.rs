@@ -8,6 +8,7 @@ mod shared_data;
 use nalgebra::Vector3;
 use rinsw::dataset::{self, Sequence};
 use rinsw::detector::NoDetector;
+use rinsw::nav::imu::ImuSample;
 use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig, Status};
 use rinsw::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method};
 use rinsw::sim::{self, ImuErrors, ImuModel, Scenario, VibrationSpec};
@@ -39,9 +40,35 @@ fn median_speed(seq: &Sequence, t0: f64, t1: f64) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
+/// The IMU samples passed through a first-order low-pass of `cutoff_hz` on every channel, as
+/// an IMU that filters its output delivers them (many CAN IMUs filter at 5–30 Hz).
+fn low_pass(seq: &mut Sequence, cutoff_hz: f64) {
+    let rc = 1.0 / (2.0 * std::f64::consts::PI * cutoff_hz);
+    let mut prev: Option<ImuSample> = None;
+    for s in &mut seq.imu {
+        if let Some(p) = prev {
+            let a = (s.t - p.t) / (rc + s.t - p.t);
+            s.gyro = p.gyro + (s.gyro - p.gyro) * a;
+            s.acc = p.acc + (s.acc - p.acc) * a;
+        }
+        prev = Some(*s);
+    }
+}
+
 /// Initialises on a stop of every drive of `source` (those that have one where the filter
 /// must start stopped, `only_starting_stopped`), where the truth is slower than `max_v`.
 fn initialises_on_stops(source: &str, probe: &str, max_v: f64, only_starting_stopped: bool) {
+    initialises_on_stops_of(source, probe, max_v, only_starting_stopped, None);
+}
+
+/// The same, with the IMU low-passed at `cutoff_hz` first, if given.
+fn initialises_on_stops_of(
+    source: &str,
+    probe: &str,
+    max_v: f64,
+    only_starting_stopped: bool,
+    cutoff_hz: Option<f64>,
+) {
     let Some(root) = shared_data::dir(source, probe) else {
         return;
     };
@@ -53,9 +80,12 @@ fn initialises_on_stops(source: &str, probe: &str, max_v: f64, only_starting_sto
     dirs.sort();
     let mut checked = 0;
     for dir in dirs {
-        let seq = dataset::load(&dir).expect("drive");
+        let mut seq = dataset::load(&dir).expect("drive");
         if only_starting_stopped && !replay::starts_stopped(&seq.gt) {
             continue;
+        }
+        if let Some(fc) = cutoff_hz {
+            low_pass(&mut seq, fc);
         }
         let r = run(&seq);
         let al = r.alignment.unwrap_or_else(|| {
@@ -67,8 +97,9 @@ fn initialises_on_stops(source: &str, probe: &str, max_v: f64, only_starting_sto
             )
         });
         let v = median_speed(&seq, al.t_end - al.duration_s, al.t_end);
+        let filtered = cutoff_hz.map_or(String::new(), |fc| format!(" low-passed at {fc} Hz"));
         println!(
-            "{source}/{}: initialised at {:.1} s on a {:.1} s stop (truth median {v:.2} m/s)",
+            "{source}/{}{filtered}: initialised at {:.1} s on a {:.1} s stop (truth median {v:.2} m/s)",
             seq.name, al.t_end, al.duration_s
         );
         // NaN: the truth starts after the stop (WID's GNSS log starts up to 18 s late).
@@ -78,9 +109,14 @@ fn initialises_on_stops(source: &str, probe: &str, max_v: f64, only_starting_sto
             seq.name
         );
         checked += usize::from(!v.is_nan());
-        // The at-rest reference is that stop's signature.
-        let reference = r.reference.expect("a reference from the stop");
-        assert!((reference.t - al.t_end).abs() < 1e-9 || reference.t > al.t_end);
+        // The at-rest reference is that stop's signature, or a later stop's if that one's
+        // noise was coloured (a filtered IMU may have none).
+        match r.reference {
+            Some(reference) => {
+                assert!((reference.t - al.t_end).abs() < 1e-9 || reference.t > al.t_end)
+            }
+            None => assert!(cutoff_hz.is_some(), "{}: no reference", seq.name),
+        }
         // Roll and pitch, where the truth has an attitude: the OXTS frame is the car's.
         if let Some(g) = seq.gt.iter().find(|g| g.t >= al.t_end) {
             if let Some(q) = g.q {
@@ -103,6 +139,20 @@ fn initialises_on_the_first_stop_of_kitti_drives_that_start_stopped() {
 }
 
 #[test]
+fn initialises_on_the_first_stop_of_kitti_drives_that_start_stopped_filtered_to_10_and_4_hz() {
+    // Filtered, the OXTS's stops read log10 R = 0.6–1.1: only the coloured branch finds them.
+    for fc in [10.0, 4.0] {
+        initialises_on_stops_of(
+            "kitti",
+            "2011_09_26_drive_0084/imu.csv",
+            0.2,
+            true,
+            Some(fc),
+        );
+    }
+}
+
+#[test]
 fn initialises_on_a_stop_of_every_wid_trial() {
     // The Xsens DOT idles with 0.1–0.8 m/s² of vibration: no variance threshold fits it.
     initialises_on_stops("wid", "trial09/imu.csv", 0.2, false);
@@ -120,6 +170,17 @@ fn a_drive_that_never_stops_never_initialises_and_says_why() {
         return;
     };
     let seq = dataset::load(&root.join("rav4_highway_60s")).expect("drive");
+    // Filtered as a CAN IMU would be, the cruise is no stop either.
+    for fc in [10.0, 4.0] {
+        let mut filtered = seq.clone();
+        low_pass(&mut filtered, fc);
+        let r = run(&filtered);
+        assert!(
+            r.alignment.is_none(),
+            "low-passed at {fc} Hz: {:?}",
+            r.alignment
+        );
+    }
     let r = run(&seq);
     assert!(r.alignment.is_none());
     let why = r

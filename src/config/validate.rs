@@ -118,6 +118,16 @@ pub(super) fn check(c: &Config) -> Vec<(String, String)> {
         i.static_gravity_band,
         "(fraction of g)",
     );
+    v.positive(
+        "pipeline.init.static_coloured_log_ratio",
+        i.static_coloured_log_ratio,
+        "(log10 ratio)",
+    );
+    v.positive(
+        "pipeline.init.static_white_log_ratio",
+        i.static_white_log_ratio,
+        "(log10 ratio)",
+    );
     for (k, x) in [
         ("sigma_roll_pitch", i.sigma_roll_pitch),
         ("sigma_yaw", i.sigma_yaw),

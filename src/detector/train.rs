@@ -233,7 +233,8 @@ pub fn sample_rate(imu: &[ImuSample]) -> f64 {
 }
 
 /// The at-rest reference the pipeline gives the detector over `imu`: the first still window
-/// of the static test (`nav::still`, default settings), as (index of the sample completing
+/// of the static test whose noise is white (`nav::still`, default settings; a window of a
+/// coloured IMU initialises the filter but is no reference), as (index of the sample completing
 /// it, signature); none if the test never passes. The pipeline does not refresh it at later
 /// stops, and neither does training: a reference refreshed at labelled stops tells the
 /// network where the labels are (a refreshed spread reads exactly "as now"), which the live
@@ -243,7 +244,10 @@ pub fn reference_schedule(imu: &[ImuSample]) -> Vec<(usize, RestSignature)> {
     let mut finder = StopFinder::new(init.still(), init.min_stop_s);
     imu.iter()
         .enumerate()
-        .find_map(|(i, s)| finder.push(s).map(|w| (i, RestSignature::from_window(&w))))
+        .find_map(|(i, s)| {
+            let w = finder.push(s).filter(|w| w.white)?;
+            Some((i, RestSignature::from_window(&w)))
+        })
         .into_iter()
         .collect()
 }

@@ -31,6 +31,12 @@ pub struct InitConfig {
     pub static_log_ratio: f64,
     /// Static test: largest relative difference of the mean |a| from g.
     pub static_gravity_band: f64,
+    /// Static test, for an IMU whose noise is coloured: largest log₁₀ of the slow-to-noise
+    /// ratio when the block means look white ([`super::still`]).
+    pub static_coloured_log_ratio: f64,
+    /// Static test: largest log₁₀ of the block means' von Neumann ratio on any channel for
+    /// `static_coloured_log_ratio` to apply.
+    pub static_white_log_ratio: f64,
     /// Initial 1-σ of roll and pitch after a static alignment, rad (an accelerometer bias of
     /// 0.05 m/s² tilts the estimate by 0.005 rad and cannot be told apart at rest).
     pub sigma_roll_pitch: f64,
@@ -60,6 +66,8 @@ impl Default for InitConfig {
             min_stop_s: 1.5,
             static_log_ratio: StillConfig::default().max_log_ratio,
             static_gravity_band: StillConfig::default().gravity_band,
+            static_coloured_log_ratio: StillConfig::default().coloured_log_ratio,
+            static_white_log_ratio: StillConfig::default().white_log_ratio,
             sigma_roll_pitch: 0.01,
             sigma_yaw: 0.01,
             sigma_vel: 0.01,
@@ -78,6 +86,8 @@ impl InitConfig {
         StillConfig {
             max_log_ratio: self.static_log_ratio,
             gravity_band: self.static_gravity_band,
+            coloured_log_ratio: self.static_coloured_log_ratio,
+            white_log_ratio: self.static_white_log_ratio,
         }
     }
 }

@@ -24,6 +24,19 @@
 //! of its moving windows pass, which is why the test initialises the filter but the learned
 //! detector decides the stops after that.
 //!
+//! An IMU that low-pass filters its output (many CAN IMUs do, and KITTI's OXTS is a filtered
+//! INS) breaks the premise: its noise is not white inside a 0.1 s block, the in-block spread
+//! under-states what reaches the block means, and R of a stop reads 10^0.6–10^1.4 (KITTI
+//! filtered to 10 Hz, and three of KITTI's own mid-drive stops). For such an IMU the test
+//! asks the block means themselves whether they are noise: at rest they are uncorrelated from
+//! block to block, so their variance is half their mean squared successive difference
+//! (von Neumann's ratio W = var_b(m) / (½ mean_b (m_{b+1} − m_b)²) ≈ 1), where any slow motion
+//! makes neighbouring blocks alike and W ≫ 1. A window is also still when max_c log₁₀ W_c ≤
+//! `white_log_ratio` (0.05: every channel at once, which a stop of a few seconds meets in
+//! some window and a cruise on comma2k19's highway in none) and max_c log₁₀ R_c ≤
+//! `coloured_log_ratio` (1.5). W alone would pass a smooth cruise whose road noise is white
+//! at 10 Hz; R bounds how much more than its own noise the window may move.
+//!
 //! Blocks are defined in seconds (0.1 s) so the test reads the same at 40, 100 or 120 Hz; a
 //! quantised signal (a CAN frame's 0.0625 °/s step) is floored at its quantisation noise q²/12,
 //! q being the smallest step the channel has shown, so a reading that sits on one step is
@@ -205,6 +218,13 @@ pub struct StillConfig {
     /// The mean |a| must be within this fraction of g (an accelerometer that reads nothing
     /// is flat too). IMUs read 0.98–1.04 g at rest uncalibrated (WID, VN-100).
     pub gravity_band: f64,
+    /// For an IMU whose noise is not white inside a block (one that low-pass filters its
+    /// output, or a filtered INS like KITTI's OXTS): the largest log₁₀ R still accepted when
+    /// the block means themselves look like white noise (`white_log_ratio`).
+    pub coloured_log_ratio: f64,
+    /// Largest log₁₀ of the block means' von Neumann ratio W on any channel, for
+    /// `coloured_log_ratio` to apply (see the module doc).
+    pub white_log_ratio: f64,
 }
 
 impl Default for StillConfig {
@@ -212,6 +232,8 @@ impl Default for StillConfig {
         Self {
             max_log_ratio: 0.5,
             gravity_band: 0.1,
+            coloured_log_ratio: 1.5,
+            white_log_ratio: 0.05,
         }
     }
 }
@@ -232,6 +254,13 @@ pub struct StillWindow {
     pub slow: [f64; CHANNELS],
     /// max_c log₁₀ R_c of the window.
     pub log_ratio: f64,
+    /// max_c log₁₀ W_c of the window (the block means' von Neumann ratio).
+    pub log_white: f64,
+    /// The window passed on R alone (≤ `max_log_ratio`): its noise is white inside the
+    /// blocks, and its spreads mean what the learned detector's at-rest reference was
+    /// trained on. A window of a coloured IMU (passed through `coloured_log_ratio`) is a stop
+    /// to initialise on, but not a reference.
+    pub white: bool,
 }
 
 impl StillWindow {
@@ -437,6 +466,7 @@ impl StillnessTest {
             }
         }
         let mut log_ratio = f64::NEG_INFINITY;
+        let mut log_white = f64::NEG_INFINITY;
         let mut slow_var = [0.0; CHANNELS];
         for c in 0..CHANNELS {
             // Deviations from one block's mean: identical blocks give exactly 0.
@@ -448,11 +478,21 @@ impl StillnessTest {
                 .map(|b| (b.mean[c] - origin - d_mean).powi(2))
                 .sum::<f64>()
                 / (k - 1.0);
+            // Successive differences, oldest block first (the ring starts at `next`).
+            let step = (1..self.blocks)
+                .map(|i| {
+                    let later = self.ring[(self.next + i) % self.blocks].mean[c];
+                    let earlier = self.ring[(self.next + i - 1) % self.blocks].mean[c];
+                    (later - earlier).powi(2)
+                })
+                .sum::<f64>()
+                / (2.0 * (k - 1.0));
             // A floor far below any IMU's noise (1e-9 relative): an exactly constant channel
-            // reads R = 1, still.
+            // reads R = W = 1, still.
             let eps = (1e-9 * (1.0 + mean[c].abs())).powi(2);
             let r = (slow + eps) / (noise[c] + eps);
             log_ratio = log_ratio.max(r.log10());
+            log_white = log_white.max(((slow + eps) / (step + eps)).log10());
             slow_var[c] = slow;
         }
         self.last_log_ratio = log_ratio;
@@ -462,7 +502,10 @@ impl StillnessTest {
         let mean_gyro = Vector3::new(weighted[0], weighted[1], weighted[2]) / n;
         let g = super::imu::GRAVITY.norm();
         let gravity_ok = (weighted[6] / n - g).abs() <= self.cfg.gravity_band * g;
-        (log_ratio <= self.cfg.max_log_ratio && gravity_ok).then(|| StillWindow {
+        let white = log_ratio <= self.cfg.max_log_ratio;
+        let coloured =
+            log_white <= self.cfg.white_log_ratio && log_ratio <= self.cfg.coloured_log_ratio;
+        ((white || coloured) && gravity_ok).then(|| StillWindow {
             t_start,
             t_end: b.t_end,
             samples,
@@ -471,6 +514,8 @@ impl StillnessTest {
             spread: var.map(f64::sqrt),
             slow: slow_var.map(f64::sqrt),
             log_ratio,
+            log_white,
+            white,
         })
     }
 }

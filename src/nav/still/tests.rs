@@ -221,3 +221,123 @@ fn the_signature_keeps_what_the_stop_showed() {
     bad.spread[2] = f64::NAN;
     assert!(bad.check().is_err());
 }
+
+/// The samples passed through a first-order low-pass of `cutoff_hz` on every channel, as an
+/// IMU that filters its output (or a filtered INS) delivers them.
+fn low_passed(samples: &[ImuSample], cutoff_hz: f64) -> Vec<ImuSample> {
+    let rc = 1.0 / (2.0 * std::f64::consts::PI * cutoff_hz);
+    let mut out: Vec<ImuSample> = Vec::with_capacity(samples.len());
+    for s in samples {
+        let y = match out.last() {
+            None => *s,
+            Some(p) => {
+                let a = (s.t - p.t) / (rc + s.t - p.t);
+                ImuSample::new(
+                    s.t,
+                    p.gyro + (s.gyro - p.gyro) * a,
+                    p.acc + (s.acc - p.acc) * a,
+                )
+            }
+        };
+        out.push(y);
+    }
+    out
+}
+
+/// The static test with its coloured-noise branch off: R alone decides.
+fn first_white_only(samples: &[ImuSample]) -> Option<StillWindow> {
+    let cfg = StillConfig {
+        coloured_log_ratio: StillConfig::default().max_log_ratio,
+        ..StillConfig::default()
+    };
+    let mut f = StopFinder::new(cfg, 1.5);
+    samples.iter().find_map(|s| f.push(s))
+}
+
+#[test]
+fn a_white_noise_stop_is_a_reference() {
+    let w = first_still(
+        &drive(100.0, 4.0, 1e-3, 0.01, 11, |_| Vector3::zeros()),
+        1.5,
+    )
+    .expect("still");
+    assert!(w.white && w.log_ratio <= 0.5, "{w:?}");
+}
+
+#[test]
+fn a_stop_of_an_imu_that_filters_its_output_is_found_through_the_coloured_branch() {
+    // 20 s parked (an engine start), the output low-passed at 10 Hz: the noise is correlated
+    // over ~2 samples at 100 Hz (~3 at 200 Hz), R of the stop reads 10^0.6–10^0.9, and the
+    // in-block test alone passes in almost no window. W is a noisy statistic over 15 blocks
+    // (every channel at once must read ≤ 10^0.05), so not every stop is found: count them.
+    for rate in [100.0, 200.0] {
+        let (mut found, mut white_only) = (0, 0);
+        for seed in 0..20 {
+            let raw = drive(rate, 20.0, 6e-4, 0.01, 100 + seed, |_| Vector3::zeros());
+            let samples = low_passed(&raw, 10.0);
+            white_only += usize::from(first_white_only(&samples).is_some());
+            if let Some(w) = first_still(&samples, 1.5) {
+                found += 1;
+                assert!((w.mean_gyro - Vector3::new(0.01, -0.02, 0.005)).norm() < 3e-3);
+                assert!(
+                    w.log_ratio <= 1.5 && (w.white || w.log_white <= 0.05),
+                    "{w:?}"
+                );
+            }
+        }
+        assert!(found >= 12, "{rate} Hz: {found} of 20 stops found");
+        assert!(
+            white_only <= 4,
+            "{rate} Hz: the in-block test alone found {white_only} of 20: the branch is not what finds them"
+        );
+    }
+    // A window found through the branch is no reference for the detector.
+    let samples = low_passed(
+        &drive(100.0, 20.0, 6e-4, 0.01, 100, |_| Vector3::zeros()),
+        10.0,
+    );
+    let mut f = StopFinder::new(StillConfig::default(), 1.5);
+    let coloured = samples
+        .iter()
+        .filter_map(|s| f.push(s))
+        .find(|w| !w.white)
+        .expect("a window through the branch");
+    assert!(coloured.log_ratio > 0.5 && coloured.log_white <= 0.05);
+}
+
+#[test]
+fn slow_motion_of_an_imu_that_filters_its_output_is_not_still() {
+    // The surge of `slow_motion_is_not_still_whatever_the_noise`, through a 4 Hz low-pass.
+    for (sa, rate) in [(1e-3, 100.0), (0.01, 100.0), (0.05, 40.0)] {
+        let amp = 4.0 * sa;
+        let surge = |t: f64| Vector3::new(amp * (std::f64::consts::PI * t).sin(), 0.0, 0.0);
+        let samples = low_passed(&drive(rate, 10.0, 1e-4, sa, 31, surge), 4.0);
+        assert!(
+            first_still(&samples, 1.5).is_none(),
+            "σ_a {sa} at {rate} Hz low-passed: a surge of {amp} m/s² passed"
+        );
+    }
+}
+
+#[test]
+fn a_ride_whose_block_means_look_white_is_not_still() {
+    // Road noise below 3 Hz, 30× the sensor's own: block to block it is nearly as random as
+    // a stop's (W ≈ 1 in many windows), but far more than the in-block noise explains.
+    let mut rng = StdRng::seed_from_u64(32);
+    let mut road = Vec::new();
+    let mut y = Vector3::zeros();
+    let a = 0.01 / (1.0 / (2.0 * std::f64::consts::PI * 3.0) + 0.01);
+    for _ in 0..1000 {
+        let x = Vector3::new(
+            StandardNormal.sample(&mut rng),
+            StandardNormal.sample(&mut rng),
+            StandardNormal.sample(&mut rng),
+        ) * 0.3_f64;
+        y += (x - y) * a;
+        road.push(y);
+    }
+    let samples = drive(100.0, 10.0, 1e-3, 0.01, 33, |t| {
+        road[((t * 100.0).round() as usize).min(road.len() - 1)]
+    });
+    assert!(first_still(&samples, 1.5).is_none());
+}
