@@ -376,6 +376,17 @@ fn run_both(
     Ok(runs)
 }
 
+/// Say so when `--init auto` had to start a drive from the truth after all.
+fn report_fallback(seq: &Sequence, run: &Run) {
+    if let Some(why) = &run.fell_back {
+        eprintln!(
+            "{} {}: the drive starts stopped, but {why}; started from the truth instead (--init auto)",
+            seq.name,
+            run.method.label()
+        );
+    }
+}
+
 fn eval_cmd(a: EvalArgs) -> Result<()> {
     let cfg = a.run.pipeline_config();
     let mut rows = Vec::new();
@@ -401,6 +412,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         };
         let mut plotted = Vec::new();
         for run in &runs {
+            report_fallback(&seq, run);
             let traj = run.trajectory();
             match (eval::evaluate(&traj, &seq.gt), run.never_initialised(&cfg)) {
                 (Some(m), _) => rows.push(row(&seq, run, a.run.detector, m)),
@@ -618,6 +630,7 @@ fn replay_cmd(a: ReplayArgs) -> Result<()> {
     let mut rows = Vec::new();
     let mut plotted = Vec::new();
     for run in &runs {
+        report_fallback(&seq, run);
         let tag = match run.method {
             Method::Imu => "imu",
             Method::RinsW => "rinsw",

@@ -119,7 +119,8 @@ impl DetectorSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InitChoice {
-    /// `stop` where the drive starts stopped, `truth` otherwise.
+    /// `stop` where the drive starts stopped, `truth` otherwise, and `truth` where the static
+    /// test finds no stop in a drive that starts stopped (said on stderr).
     Auto,
     /// Self-initialise on the first stop the static test finds (≥ `[pipeline.init] min_stop_s`, 1.5 s by
     /// default; heading and position from ground truth).
@@ -176,6 +177,9 @@ pub struct Run {
     pub alignment: Option<Alignment>,
     pub search: StopSearch,
     pub reference: Option<RestSignature>,
+    /// Under `--init auto`, a drive that starts stopped but on which the static test found no
+    /// stop is run from the truth instead: why (the stop search, in one line).
+    pub fell_back: Option<String>,
 }
 
 impl Run {
@@ -364,7 +368,11 @@ pub fn pipeline_scores(
         .collect()
 }
 
-/// Run one method over a sequence.
+/// Run one method over a sequence. Under [`InitChoice::Auto`] a drive that starts stopped is
+/// run from its first stop; if the static test finds none (an IMU whose stops it cannot
+/// tell, e.g. one that filters its output below 5 Hz) and the truth has an attitude at the
+/// first sample, it is run again from the truth, and [`Run::fell_back`] says why: an offline
+/// evaluation then still has a row, as a drive that starts moving does.
 pub fn run(
     seq: &Sequence,
     method: Method,
@@ -373,6 +381,7 @@ pub fn run(
     cfg: &PipelineConfig,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Run, ReplayError> {
+    let (auto, given) = (init == InitChoice::Auto, cfg);
     let first = seq
         .imu
         .first()
@@ -438,7 +447,7 @@ pub fn run(
         }
     }
     progress(n, n);
-    Ok(Run {
+    let r = Run {
         method,
         init,
         outputs,
@@ -447,7 +456,24 @@ pub fn run(
         alignment: pipeline.alignment().copied(),
         search: *pipeline.stop_search(),
         reference: pipeline.reference().copied(),
-    })
+        fell_back: None,
+    };
+    let has_truth_start = seq.gt.first().is_some_and(|g| g.q.is_some());
+    match r.never_initialised(&cfg) {
+        Some(why) if auto && init == InitChoice::Stop && has_truth_start => {
+            match run(seq, method, detector, InitChoice::Truth, given, progress) {
+                Ok(t) => Ok(Run {
+                    fell_back: Some(why),
+                    ..t
+                }),
+                // No truth sample at the first IMU sample: the stop run says why there is
+                // no row.
+                Err(ReplayError::NoTruthForInit(_)) => Ok(r),
+                Err(e) => Err(e),
+            }
+        }
+        _ => Ok(r),
+    }
 }
 
 #[cfg(test)]
@@ -524,5 +550,67 @@ mod tests {
         };
         let naive_miss = miss_deg(&naive, &imu_attitude);
         assert!(naive_miss > 2.0, "{naive_miss}°");
+    }
+
+    /// 4 s parked by the truth (v = 0, level), but the IMU wobbles slowly all the while, as an
+    /// IMU whose stops the static test cannot tell: no still window ever.
+    fn parked_drive_the_static_test_cannot_tell() -> Sequence {
+        let (mut imu, mut gt) = (Vec::new(), Vec::new());
+        for k in 0..400 {
+            let t = k as f64 * 0.01;
+            let wobble = Vector3::new(0.3 * (std::f64::consts::PI * t).sin(), 0.0, 0.0);
+            imu.push(ImuSample::new(t, Vector3::zeros(), wobble - GRAVITY));
+            gt.push(GtSample {
+                t,
+                p: Vector3::zeros(),
+                q: Some(UnitQuaternion::identity()),
+                v: Vector3::zeros(),
+            });
+        }
+        Sequence {
+            name: "parked".into(),
+            source: String::new(),
+            dir: Default::default(),
+            imu,
+            gt,
+            rejected: Rejections::default(),
+        }
+    }
+
+    #[test]
+    fn auto_starts_a_parked_drive_from_the_truth_when_the_static_test_finds_no_stop() {
+        let seq = parked_drive_the_static_test_cannot_tell();
+        assert!(starts_stopped(&seq.gt));
+        let cfg = PipelineConfig::default();
+        let none = DetectorSpec::new(DetectorKind::None);
+        let run_with = |init| run(&seq, Method::RinsW, &none, init, &cfg, &mut |_, _| {});
+        let stop = run_with(InitChoice::Stop).expect("stop run");
+        assert_eq!(stop.init, InitChoice::Stop);
+        assert!(stop.fell_back.is_none());
+        assert!(stop.never_initialised(&cfg).is_some());
+        let auto = run_with(InitChoice::Auto).expect("auto run");
+        assert_eq!(auto.init, InitChoice::Truth);
+        let why = auto
+            .fell_back
+            .as_deref()
+            .expect("auto says why it fell back");
+        assert!(why.contains("no stop found"), "{why}");
+        assert!(auto.never_initialised(&cfg).is_none());
+        assert!(auto.outputs.iter().all(|o| o.status == Status::Running));
+        // Without a truth attitude there is nothing to fall back to: the stop run stands.
+        let mut no_attitude = seq.clone();
+        for g in &mut no_attitude.gt {
+            g.q = None;
+        }
+        let r = run(
+            &no_attitude,
+            Method::RinsW,
+            &none,
+            InitChoice::Auto,
+            &cfg,
+            &mut |_, _| {},
+        )
+        .expect("run");
+        assert!(r.fell_back.is_none() && r.never_initialised(&cfg).is_some());
     }
 }
