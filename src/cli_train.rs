@@ -126,6 +126,10 @@ pub struct TrainArgs {
     /// (0 = off; 0.7 ≈ a factor 2 either way).
     #[arg(long, default_value_t = 0.0)]
     pub vibration: f64,
+    /// Share of the training windows low-passed at 5–30 Hz, as an IMU that filters its
+    /// output (augmentation; 0 = off).
+    #[arg(long, default_value_t = 0.0)]
+    pub low_pass: f64,
 }
 
 fn load_all(dirs: &[PathBuf]) -> Result<Vec<Sequence>> {
@@ -166,6 +170,9 @@ fn check_args(a: &TrainArgs) -> Result<[f32; 4]> {
     }
     if !a.vibration.is_finite() || a.vibration < 0.0 {
         bail!("--vibration must be finite and ≥ 0, got {}", a.vibration);
+    }
+    if !(0.0..=1.0).contains(&a.low_pass) {
+        bail!("--low-pass must be a share within 0..1, got {}", a.low_pass);
     }
     if !a.boundary_weight.is_finite() || a.boundary_weight < 0.0 || !a.boundary_s.is_finite() {
         bail!("--boundary-weight must be finite and ≥ 0 and --boundary-s finite");
@@ -234,6 +241,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
             mirror: a.mirror,
             reverse: a.reverse,
             vibration: a.vibration,
+            low_pass: a.low_pass,
         },
         ..cfg
     };
@@ -441,6 +449,8 @@ mod tests {
             (&["--profile-weight", "1,2"], "--profile-weight"),
             (&["--profile-weight", "1,1,-1,1"], "--profile-weight"),
             (&["--vibration", "NaN"], "--vibration"),
+            (&["--low-pass", "1.5"], "--low-pass"),
+            (&["--low-pass", "NaN"], "--low-pass"),
             (&["--mount-deg", "60"], "--mount-deg"),
             (&["--boundary-weight=-2"], "--boundary-weight"),
             (&["--min-epochs", "x"], "--min-epochs"),

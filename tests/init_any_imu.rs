@@ -8,7 +8,6 @@ mod shared_data;
 use nalgebra::Vector3;
 use rinsw::dataset::{self, Sequence};
 use rinsw::detector::NoDetector;
-use rinsw::nav::imu::ImuSample;
 use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig, Status};
 use rinsw::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method};
 use rinsw::sim::{self, ImuErrors, ImuModel, Scenario, VibrationSpec};
@@ -38,21 +37,6 @@ fn median_speed(seq: &Sequence, t0: f64, t1: f64) -> f64 {
         .collect();
     v.sort_by(f64::total_cmp);
     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-}
-
-/// The IMU samples passed through a first-order low-pass of `cutoff_hz` on every channel, as
-/// an IMU that filters its output delivers them (many CAN IMUs filter at 5–30 Hz).
-fn low_pass(seq: &mut Sequence, cutoff_hz: f64) {
-    let rc = 1.0 / (2.0 * std::f64::consts::PI * cutoff_hz);
-    let mut prev: Option<ImuSample> = None;
-    for s in &mut seq.imu {
-        if let Some(p) = prev {
-            let a = (s.t - p.t) / (rc + s.t - p.t);
-            s.gyro = p.gyro + (s.gyro - p.gyro) * a;
-            s.acc = p.acc + (s.acc - p.acc) * a;
-        }
-        prev = Some(*s);
-    }
 }
 
 /// Initialises on a stop of every drive of `source` (those that have one where the filter
@@ -85,7 +69,7 @@ fn initialises_on_stops_of(
             continue;
         }
         if let Some(fc) = cutoff_hz {
-            low_pass(&mut seq, fc);
+            sim::low_pass(&mut seq.imu, fc);
         }
         let r = run(&seq);
         let al = r.alignment.unwrap_or_else(|| {
@@ -173,7 +157,7 @@ fn a_drive_that_never_stops_never_initialises_and_says_why() {
     // Filtered as a CAN IMU would be, the cruise is no stop either.
     for fc in [10.0, 4.0] {
         let mut filtered = seq.clone();
-        low_pass(&mut filtered, fc);
+        sim::low_pass(&mut filtered.imu, fc);
         let r = run(&filtered);
         assert!(
             r.alignment.is_none(),

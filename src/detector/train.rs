@@ -79,7 +79,15 @@ pub struct Augment {
     /// Applied to the block features (the spread is what they carry of it), so it is exact.
     #[serde(default)]
     pub vibration: f64,
+    /// Share of the windows whose IMU low-passes its output: a first-order filter at a cutoff
+    /// drawn log-uniformly in [`LOW_PASS_HZ`], after the noise (the filter is in the IMU).
+    /// Many CAN IMUs filter at 5–30 Hz; the real drives and the simulator do not.
+    #[serde(default)]
+    pub low_pass: f64,
 }
+
+/// Range of the [`Augment::low_pass`] cutoffs, Hz.
+pub const LOW_PASS_HZ: (f64, f64) = (5.0, 30.0);
 
 impl Default for Augment {
     fn default() -> Self {
@@ -95,6 +103,7 @@ impl Default for Augment {
             mirror: false,
             reverse: false,
             vibration: 0.0,
+            low_pass: 0.0,
         }
     }
 }
@@ -386,6 +395,12 @@ fn window(
             }
             s.gyro = rot * s.gyro + bg + n3(rng, sg);
             s.acc = rot * s.acc + ba + n3(rng, sa);
+        }
+        // Drawn only when enabled, so runs without it keep their random stream.
+        if a.low_pass > 0.0 && rng.random::<f64>() < a.low_pass {
+            let (lo, hi) = LOW_PASS_HZ;
+            let cutoff = (lo.ln() + rng.random::<f64>() * (hi / lo).ln()).exp();
+            crate::sim::low_pass(&mut imu, cutoff);
         }
     }
     // The drive's sample behind window sample i.
@@ -1033,6 +1048,67 @@ mod tests {
             same > 5 && mirrored > 5,
             "{same} plain, {mirrored} mirrored"
         );
+    }
+
+    #[test]
+    fn a_low_passed_window_reads_as_an_imu_that_filters_its_output() {
+        // The stop drive with white noise on every channel (σ 0.05): filtered at 5–30 Hz the
+        // in-block spread falls (by 1.4–3.5× at 100 Hz), the means stay.
+        let mut seq = stop_seq();
+        let mut rng = StdRng::seed_from_u64(9);
+        for s in &mut seq.imu {
+            for k in 0..3 {
+                let (g, a): (f64, f64) = (
+                    StandardNormal.sample(&mut rng),
+                    StandardNormal.sample(&mut rng),
+                );
+                s.gyro[k] += 0.05 * g;
+                s.acc[k] += 0.05 * a;
+            }
+        }
+        let mc = tiny_config(&seq);
+        let norm = mc.normalisation.clone();
+        let raw = |x: &Features, k: usize| x[k] * norm.std[k] + norm.mean[k];
+        let plain = window(&seq, 0, 600, 0, &mc, &LossWeights::PLAIN, None);
+        let mean_of = |w: &Window, k: usize| {
+            w.x.iter().map(|f| f64::from(raw(f, k))).sum::<f64>() / w.x.len() as f64
+        };
+        for (share, filtered) in [(0.0, false), (1.0, true)] {
+            let aug = Augment {
+                low_pass: share,
+                ..exact_only()
+            };
+            let mut rng = StdRng::seed_from_u64(4);
+            let w = window(
+                &seq,
+                0,
+                600,
+                0,
+                &mc,
+                &LossWeights::PLAIN,
+                Some((&aug, &mut rng)),
+            );
+            assert_eq!(w.y, plain.y, "labels are unchanged");
+            for k in 0..6 {
+                let (mean, spread) = (mean_of(&w, k) - mean_of(&plain, k), k + 6);
+                let fall = mean_of(&plain, spread) - mean_of(&w, spread);
+                assert!(
+                    mean.abs() < 0.01,
+                    "share {share}: channel {k} mean moved by {mean}"
+                );
+                if filtered {
+                    assert!(
+                        fall > 0.3,
+                        "share {share}: channel {k} log-spread fell by {fall}"
+                    );
+                } else {
+                    assert!(
+                        fall.abs() < 1e-9,
+                        "share {share}: channel {k} log-spread {fall}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -159,3 +159,22 @@ impl ErrorSource {
         (gyro_out, acc_out)
     }
 }
+
+/// The output filter of an IMU that low-passes what it sends (many CAN IMUs do, at 5–30 Hz):
+/// a first-order low-pass of `cutoff_hz` on every channel, in place, each sample's own
+/// interval (a gap longer than [`crate::nav::still::MAX_GAP_S`] restarts it).
+pub fn low_pass(samples: &mut [crate::nav::imu::ImuSample], cutoff_hz: f64) {
+    let rc = 1.0 / (2.0 * std::f64::consts::PI * cutoff_hz);
+    let mut prev: Option<crate::nav::imu::ImuSample> = None;
+    for s in samples {
+        if let Some(p) = prev {
+            let dt = s.t - p.t;
+            if dt > 0.0 && dt <= crate::nav::still::MAX_GAP_S {
+                let a = dt / (rc + dt);
+                s.gyro = p.gyro + (s.gyro - p.gyro) * a;
+                s.acc = p.acc + (s.acc - p.acc) * a;
+            }
+        }
+        prev = Some(*s);
+    }
+}

@@ -29,7 +29,7 @@ mod tests_profiles;
 
 pub use builder::ScenarioBuilder;
 pub use handling::handling_drive;
-pub use imu_errors::ImuErrors;
+pub use imu_errors::{low_pass, ImuErrors};
 pub use road::Motion;
 pub use scenario::{Scenario, ScenarioError, Segment, VehicleParams};
 pub use tyre::Tyres;

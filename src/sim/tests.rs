@@ -303,3 +303,29 @@ fn invalid_inputs_are_refused_with_the_reason() {
         "{msg}"
     );
 }
+
+#[test]
+fn the_output_low_pass_follows_a_step_with_its_time_constant_and_restarts_after_a_gap() {
+    // A 1 m/s² step at 100 Hz through 10 Hz: 1 − e^(−t/RC) (discretised), RC = 15.9 ms.
+    let mut samples: Vec<ImuSample> = (0..40)
+        .map(|k| {
+            let t = k as f64 * 0.01;
+            let x = if k == 0 { 0.0 } else { 1.0 };
+            ImuSample::new(t, Vector3::new(x, 0.0, 0.0), Vector3::new(0.0, x, 0.0))
+        })
+        .collect();
+    // A 1 s hole after sample 29: the sample after it is taken as it is.
+    for s in &mut samples[30..] {
+        s.t += 1.0;
+        s.gyro.x = 5.0;
+    }
+    low_pass(&mut samples, 10.0);
+    let a = 0.01 / (1.0 / (2.0 * std::f64::consts::PI * 10.0) + 0.01);
+    for (k, s) in samples.iter().enumerate().take(30).skip(1) {
+        let want = 1.0 - (1.0 - a).powi(k as i32);
+        assert!((s.gyro.x - want).abs() < 1e-12 && (s.acc.y - want).abs() < 1e-12, "{k}");
+    }
+    // Five time constants (8 samples) in, it has all but 2 % of the step.
+    assert!(samples[8].gyro.x > 0.97 && samples[2].gyro.x < 0.7);
+    assert_eq!(samples[30].gyro.x, 5.0);
+}

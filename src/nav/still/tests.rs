@@ -222,25 +222,10 @@ fn the_signature_keeps_what_the_stop_showed() {
     assert!(bad.check().is_err());
 }
 
-/// The samples passed through a first-order low-pass of `cutoff_hz` on every channel, as an
-/// IMU that filters its output (or a filtered INS) delivers them.
+/// The samples as an IMU that low-passes its output at `cutoff_hz` delivers them.
 fn low_passed(samples: &[ImuSample], cutoff_hz: f64) -> Vec<ImuSample> {
-    let rc = 1.0 / (2.0 * std::f64::consts::PI * cutoff_hz);
-    let mut out: Vec<ImuSample> = Vec::with_capacity(samples.len());
-    for s in samples {
-        let y = match out.last() {
-            None => *s,
-            Some(p) => {
-                let a = (s.t - p.t) / (rc + s.t - p.t);
-                ImuSample::new(
-                    s.t,
-                    p.gyro + (s.gyro - p.gyro) * a,
-                    p.acc + (s.acc - p.acc) * a,
-                )
-            }
-        };
-        out.push(y);
-    }
+    let mut out = samples.to_vec();
+    crate::sim::low_pass(&mut out, cutoff_hz);
     out
 }
 
