@@ -21,6 +21,13 @@
 //! - Q is the paper's per-sample covariance at its 100 Hz rate; at another dt it is scaled by
 //!   `dt_ref / dt` so that the noise per unit of time stays the same (120 Hz WID, 104 Hz comma,
 //!   and time gaps get the uncertainty their length deserves).
+//! - σ_lat and σ_up are per sample too, and y_lat / y_up are applied at every sample: at 25 Hz
+//!   they would say a quarter of what they say at 100 Hz per second, at 200 Hz twice as much.
+//!   Their variances are scaled by dt_ref / dt as well (dt: the IMU's average interval), so
+//!   the constraint per second is the same at any rate. Measured on the 41 KITTI drives
+//!   averaged down to 50 and 25 Hz: t_rel 4.52 → 4.23 % and 4.96 → 4.29 % (at 100 Hz 3.32 →
+//!   3.33 %, from KITTI's jittered intervals). The stop's y_vel and y_ang are not scaled: that
+//!   made 50 Hz worse (4.60 %).
 //!
 //! - The mounting R_c (vehicle ← IMU) is not in the paper. Its zero-lateral and zero-vertical
 //!   velocities hold in the vehicle frame, v_c = R_c Rᵀ v, not in the IMU's: an IMU turned by a
@@ -97,9 +104,9 @@ pub struct MeasurementNoise {
     pub vel_a: f64,
     /// σ_ang: gyro bias when not rotating, rad/s.
     pub ang: f64,
-    /// σ_lat: lateral velocity, m/s.
+    /// σ_lat: lateral velocity, m/s, per sample at `dt_ref` ([`Iekf::lat_up_variance_scale`]).
     pub lat: f64,
-    /// σ_up: vertical velocity, m/s.
+    /// σ_up: vertical velocity, m/s, per sample at `dt_ref`.
     pub up: f64,
     /// The gate on a detected stop: refused while [`Iekf::stop_nis`] exceeds this, until the
     /// stop is taken (χ²₁ at 0.999 by default; `inf` accepts every stop, as the paper does).
@@ -324,11 +331,19 @@ pub struct Iekf {
     pub x: NavState,
     pub p: Cov,
     cfg: FilterConfig,
+    /// The IMU's sample interval, s, as the propagations have seen it (a slow average that
+    /// a gap does not move); 0 before the first.
+    sample_dt: f64,
 }
 
 impl Iekf {
     pub fn new(x: NavState, p: Cov, cfg: FilterConfig) -> Self {
-        Self { x, p, cfg }
+        Self {
+            x,
+            p,
+            cfg,
+            sample_dt: 0.0,
+        }
     }
 
     pub fn config(&self) -> &FilterConfig {
@@ -342,6 +357,24 @@ impl Iekf {
         let (rot, v, p) = (self.x.chi.rot, self.x.chi.v, self.x.chi.p);
         self.propagate_covariance(&rot, &v, &p, dt, z);
         self.x = propagate_state(&self.x, u, dt, z);
+        if dt > 0.0 && dt.is_finite() {
+            if self.sample_dt == 0.0 {
+                self.sample_dt = dt;
+            } else if dt < 4.0 * self.sample_dt {
+                self.sample_dt += 0.01 * (dt - self.sample_dt);
+            }
+        }
+    }
+
+    /// The factor on σ_lat² and σ_up² at the IMU's rate: dt_ref / dt, so that y_lat and y_up
+    /// say as much per second at 25 Hz as at 200 Hz (see the module doc); 1 before the first
+    /// propagation.
+    pub fn lat_up_variance_scale(&self) -> f64 {
+        if self.sample_dt > 0.0 {
+            (self.cfg.process.dt_ref / self.sample_dt).clamp(0.1, 10.0)
+        } else {
+            1.0
+        }
     }
 
     /// Dense F and G of Appendix B at the current state (reference form; the filter itself
@@ -641,6 +674,7 @@ impl Iekf {
         n: &mut SVector<f64, 9>,
     ) -> usize {
         let mn = &self.cfg.measurement;
+        let lat_up_scale = self.lat_up_variance_scale();
         let rt = self.x.chi.rot.matrix().transpose();
         let v_body = rt * self.x.chi.v;
         let mut m = 0;
@@ -697,7 +731,7 @@ impl Iekf {
                 h[(m, LEVER)] = -w_z;
                 h[(m, COMPLIANCE)] = -w_z * v_c.x * v_c.x;
                 r[m] = -(v_c.y - w_z * reach);
-                n[m] = mn.lat * mn.lat;
+                n[m] = mn.lat * mn.lat * lat_up_scale;
                 m += 1;
             }
             if z.up {
@@ -707,7 +741,7 @@ impl Iekf {
                         .copy_from(&h_mount.row(2));
                 }
                 r[m] = -v_c.z;
-                n[m] = mn.up * mn.up;
+                n[m] = mn.up * mn.up * lat_up_scale;
                 m += 1;
             }
         }

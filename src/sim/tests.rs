@@ -323,7 +323,10 @@ fn the_output_low_pass_follows_a_step_with_its_time_constant_and_restarts_after_
     let a = 0.01 / (1.0 / (2.0 * std::f64::consts::PI * 10.0) + 0.01);
     for (k, s) in samples.iter().enumerate().take(30).skip(1) {
         let want = 1.0 - (1.0 - a).powi(k as i32);
-        assert!((s.gyro.x - want).abs() < 1e-12 && (s.acc.y - want).abs() < 1e-12, "{k}");
+        assert!(
+            (s.gyro.x - want).abs() < 1e-12 && (s.acc.y - want).abs() < 1e-12,
+            "{k}"
+        );
     }
     // Five time constants (8 samples) in, it has all but 2 % of the step.
     assert!(samples[8].gyro.x > 0.97 && samples[2].gyro.x < 0.7);

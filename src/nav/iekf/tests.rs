@@ -473,3 +473,67 @@ fn the_stop_nis_is_y_vels_velocity_rows_along_the_vehicles_forward_axis() {
     let imu = along(Vector3::x());
     assert!((imu - vehicle).abs() > 1e-3 * vehicle, "{imu} {vehicle}");
 }
+
+/// A level cruise at 10 m/s along x for `secs` at `rate` Hz with y_lat / y_up, started with a
+/// 2° mounting pitch error of 5° σ: the mounting's pitch σ at the end.
+fn cruise_pitch_sigma(rate: f64, secs: f64) -> f64 {
+    let mut x = state();
+    x.chi = Se23::new(
+        Rotation3::identity(),
+        Vector3::new(10.0, 0.0, 0.0),
+        Vector3::zeros(),
+    );
+    x.mount = So3::exp(&Vector3::new(0.0, 2f64.to_radians(), 0.0));
+    x.slip = SlipModel {
+        lever: 0.0,
+        compliance: 0.0,
+    };
+    let mut p = Cov::identity() * 1e-6;
+    p.fixed_view_mut::<3, 3>(VEL, VEL).fill_diagonal(0.01);
+    p.fixed_view_mut::<3, 3>(MOUNT, MOUNT)
+        .fill_diagonal(5f64.to_radians().powi(2));
+    let mut filter = Iekf::new(x, p, FilterConfig::default());
+    let u = ImuInput {
+        gyro: Vector3::zeros(),
+        acc: -GRAVITY,
+    };
+    let z = MotionFlags {
+        lat: true,
+        up: true,
+        ..MotionFlags::NONE
+    };
+    let dt = 1.0 / rate;
+    for _ in 0..(secs * rate).round() as usize {
+        filter.propagate(&u, dt, z);
+        filter.update(&u, z);
+    }
+    filter.p[(MOUNT + 1, MOUNT + 1)].sqrt().to_degrees()
+}
+
+#[test]
+fn y_lat_and_y_up_say_as_much_per_second_at_any_rate() {
+    let mut f = Iekf::new(state(), Cov::identity(), FilterConfig::default());
+    assert_eq!(f.lat_up_variance_scale(), 1.0);
+    let u = input();
+    for _ in 0..200 {
+        f.propagate(&u, 0.04, MotionFlags::NONE);
+    }
+    assert_relative_eq!(f.lat_up_variance_scale(), 0.25, epsilon = 1e-9);
+    // A gap does not move the rate.
+    f.propagate(&u, 1.0, MotionFlags::NONE);
+    assert_relative_eq!(f.lat_up_variance_scale(), 0.25, epsilon = 1e-9);
+    // What 2 s of cruise tell about the mounting's pitch does not depend on the rate: the
+    // same σ at 25, 100 and 200 Hz (unscaled, 200 Hz would know it √8 times better than 25).
+    let at = |rate| cruise_pitch_sigma(rate, 2.0);
+    let (slow, nominal, fast) = (at(25.0), at(100.0), at(200.0));
+    assert!(
+        nominal < 2.0,
+        "2 s of cruise must tell the pitch: σ {nominal}°"
+    );
+    for s in [slow, fast] {
+        assert!(
+            (s / nominal - 1.0).abs() < 0.05,
+            "σ {s}° against {nominal}° at 100 Hz"
+        );
+    }
+}
