@@ -27,15 +27,17 @@
 //! An IMU that low-pass filters its output (many CAN IMUs do, and KITTI's OXTS is a filtered
 //! INS) breaks the premise: its noise is not white inside a 0.1 s block, the in-block spread
 //! under-states what reaches the block means, and R of a stop reads 10^0.6–10^1.4 (KITTI
-//! filtered to 10 Hz, and three of KITTI's own mid-drive stops). For such an IMU the test
+//! filtered to 10 or 4 Hz, and three of KITTI's own mid-drive stops). For such an IMU the test
 //! asks the block means themselves whether they are noise: at rest they are uncorrelated from
 //! block to block, so their variance is half their mean squared successive difference
 //! (von Neumann's ratio W = var_b(m) / (½ mean_b (m_{b+1} − m_b)²) ≈ 1), where any slow motion
 //! makes neighbouring blocks alike and W ≫ 1. A window is also still when max_c log₁₀ W_c ≤
-//! `white_log_ratio` (0.05: every channel at once, which a stop of a few seconds meets in
-//! some window and a cruise on comma2k19's highway in none) and max_c log₁₀ R_c ≤
-//! `coloured_log_ratio` (1.5). W alone would pass a smooth cruise whose road noise is white
-//! at 10 Hz; R bounds how much more than its own noise the window may move.
+//! `white_log_ratio` (0.05, every channel at once) and max_c log₁₀ R_c ≤ `coloured_log_ratio`
+//! (1.5). W over 15 blocks is noisy, so a long stop passes in some window, a short one may
+//! not: simulated 20 s stops filtered at 10 Hz pass in 15–17 of 20, 10 s stops in 9 of 20,
+//! and a filter below 5 Hz, which makes neighbouring block means alike, in 1–2 of 20. W alone
+//! would pass a smooth cruise whose road noise is white at 10 Hz (comma2k19's highway: its
+//! closest window has W = 10^0.11); R bounds how much more than its own noise it may move.
 //!
 //! Blocks are defined in seconds (0.1 s) so the test reads the same at 40, 100 or 120 Hz; a
 //! quantised signal (a CAN frame's 0.0625 °/s step) is floored at its quantisation noise q²/12,
