@@ -784,7 +784,9 @@ mod tests {
         }
         assert_eq!(p.counters().stops_refused, 1);
         let (t, v) = first_taken.expect("the stop was taken");
-        // Taken before the car stands, once speed² / (σ² + σ_vel,v²) ≤ 10.83: about 3.5 m/s.
+        // Taken before the car stands, once speed² / (σ² + σ_gate²) ≤ 10.83: σ, the filter's
+        // own, has grown to about 1 m/s by then (nothing here measures the speed), so about
+        // 3.3 m/s.
         let v = v.expect("running");
         assert!(t > 1.0 && t < stopped_at, "taken at {t}");
         assert!(v > 1.0 && v < 4.0, "taken at {v} m/s");

@@ -167,6 +167,13 @@ fn negative_and_zero_rates_are_rejected() {
             "{m}"
         );
     }
+    let m = msg("[pipeline.filter.measurement]\nstop_gate_sigma = 0");
+    assert!(
+        m.starts_with(
+            "config: pipeline.filter.measurement.stop_gate_sigma: must be a positive number"
+        ),
+        "{m}"
+    );
     // inf turns the gate off, and is a valid setting.
     let cfg = Config::from_toml_str("[pipeline.filter.measurement]\nstop_gate_nis = inf");
     assert!(cfg.is_ok_and(|c| c.pipeline.filter.measurement.stop_gate_nis.is_infinite()));

@@ -7,23 +7,7 @@
 mod shared_data;
 
 use rinsw::dataset;
-use rinsw::eval;
 use rinsw::pipeline::PipelineConfig;
-use rinsw::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method};
-
-fn run(seq: &dataset::Sequence, cfg: &PipelineConfig) -> (replay::Run, eval::Metrics) {
-    let r = replay::run(
-        seq,
-        Method::RinsW,
-        &DetectorSpec::new(DetectorKind::Lstm),
-        InitChoice::Auto,
-        cfg,
-        &mut |_, _| {},
-    )
-    .expect("run");
-    let m = eval::evaluate(&r.trajectory(), &seq.gt).expect("scored");
-    (r, m)
-}
 
 #[test]
 fn every_vn100_drive_stays_within_two_percent_of_its_distance() {
@@ -32,7 +16,7 @@ fn every_vn100_drive_stays_within_two_percent_of_its_distance() {
     };
     for name in ["aaronpan_2024", "freecode23_2024", "makise_2019"] {
         let seq = dataset::load(&root.join(name)).expect("drive");
-        let (r, m) = run(&seq, &PipelineConfig::default());
+        let (r, m) = shared_data::run_lstm(&seq, &PipelineConfig::default());
         let share = m.aligned_m_ate_m / m.distance_m;
         println!(
             "{name}: aligned m-ATE {:.1} m over {:.0} m ({:.2} %), stops refused {}",
@@ -41,7 +25,7 @@ fn every_vn100_drive_stays_within_two_percent_of_its_distance() {
             100.0 * share,
             r.counters.stops_refused
         );
-        // (#14 asks for 2 %; measured 0.38–0.59 %, and 2.0 % on freecode23 with its false stop
+        // (#14 asks for 2 %; measured 0.43–0.49 %, and 2.0 % on freecode23 with its false stop
         // taken: 1 % tells the two apart.)
         assert!(share <= 0.01, "{name}: {:.2} %", 100.0 * share);
         if name == "freecode23_2024" {
@@ -50,7 +34,7 @@ fn every_vn100_drive_stays_within_two_percent_of_its_distance() {
             // 1.5 m/s²: the velocity runs away (aligned m-ATE 73 m, 2.0 %).
             let mut paper = PipelineConfig::default();
             paper.filter.measurement.stop_gate_nis = f64::INFINITY;
-            let (_, taken) = run(&seq, &paper);
+            let (_, taken) = shared_data::run_lstm(&seq, &paper);
             println!("{name} with the stop taken: {:.1} m", taken.aligned_m_ate_m);
             assert!(taken.aligned_m_ate_m > 2.0 * m.aligned_m_ate_m);
         } else {

@@ -106,6 +106,11 @@ pub(super) fn check(c: &Config) -> Vec<(String, String)> {
             ),
         );
     }
+    v.positive(
+        "pipeline.filter.measurement.stop_gate_sigma",
+        n.stop_gate_sigma,
+        "m/s",
+    );
     let i = &p.init;
     v.positive("pipeline.init.min_stop_s", i.min_stop_s, "seconds");
     v.positive(

@@ -111,6 +111,10 @@ pub struct MeasurementNoise {
     /// The gate on a detected stop: refused while [`Iekf::stop_nis`] exceeds this, until the
     /// stop is taken (χ²₁ at 0.999 by default; `inf` accepts every stop, as the paper does).
     pub stop_gate_nis: f64,
+    /// How far from zero the speed of a car that stands may read in the gate, m/s: the
+    /// spread [`Iekf::stop_nis`] allows beyond the filter's own. Not σ_vel,v, the weight the
+    /// paper gives the stop's update (1 m/s), which let a stop flagged at 2.8 m/s through.
+    pub stop_gate_sigma: f64,
 }
 
 impl Default for MeasurementNoise {
@@ -122,6 +126,7 @@ impl Default for MeasurementNoise {
             lat: 3.0,
             up: 3.0,
             stop_gate_nis: 10.83,
+            stop_gate_sigma: 0.5,
         }
     }
 }
@@ -577,19 +582,19 @@ impl Iekf {
         m
     }
 
-    /// How plausible a stop is now: the normalised innovation squared of y_vel's velocity
-    /// rows projected on the vehicle's forward axis e (world frame), (eᵀv̂)² / (eᵀ P_vv e +
-    /// σ_vel,v²), one degree of freedom, to compare with `stop_gate_nis`. A car that the
+    /// How plausible a stop is now: the forward speed e ᵀ v̂ (e the vehicle's forward axis,
+    /// world frame) against its variance, (eᵀv̂)² / (eᵀ P_vv e + σ_gate²), one degree of
+    /// freedom, to compare with `stop_gate_nis`; σ_gate is `stop_gate_sigma`. A car that the
     /// filter sees moving forward at several m/s, with a speed it is sure of, cannot be
     /// standing still a moment later. (Only the forward row: across the car, ξ_v also holds
     /// the heading's uncertainty times the speed, which says nothing about whether the car
-    /// moves.) With σ_vel,v = 1 m/s and the default bound, no stop slower than √10.83 ≈
-    /// 3.3 m/s is ever refused.
+    /// moves.) With σ_gate = 0.5 m/s and the default bound, no stop slower than
+    /// 0.5 · √10.83 ≈ 1.65 m/s is ever refused; a filter unsure of its speed refuses less.
     pub fn stop_nis(&self) -> f64 {
         let e = self.x.vehicle_attitude() * Vector3::x();
         let speed = e.dot(&self.x.chi.v);
         let pv = self.p.fixed_view::<3, 3>(VEL, VEL);
-        let s = (e.transpose() * pv * e)[0] + self.cfg.measurement.vel_v.powi(2);
+        let s = (e.transpose() * pv * e)[0] + self.cfg.measurement.stop_gate_sigma.powi(2);
         speed * speed / s
     }
 

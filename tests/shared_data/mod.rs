@@ -15,3 +15,23 @@ pub fn dir(sub: &str, probe: &str) -> Option<PathBuf> {
         None
     }
 }
+
+/// One drive with the shipped detector under `--init auto`, and its Table I metrics.
+#[allow(dead_code)] // not every test file that reads the shared data scores a run
+pub fn run_lstm(
+    seq: &rinsw::dataset::Sequence,
+    cfg: &rinsw::pipeline::PipelineConfig,
+) -> (rinsw::replay::Run, rinsw::eval::Metrics) {
+    use rinsw::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method};
+    let r = replay::run(
+        seq,
+        Method::RinsW,
+        &DetectorSpec::new(DetectorKind::Lstm),
+        InitChoice::Auto,
+        cfg,
+        &mut |_, _| {},
+    )
+    .expect("run");
+    let m = rinsw::eval::evaluate(&r.trajectory(), &seq.gt).expect("scored");
+    (r, m)
+}

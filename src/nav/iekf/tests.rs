@@ -459,10 +459,13 @@ fn the_stop_nis_is_y_vels_velocity_rows_along_the_vehicles_forward_axis() {
     let mut r = SVector::<f64, 9>::zeros();
     let mut n = SVector::<f64, 9>::zeros();
     f.stack_measurements(&input(), stop, &mut h, &mut r, &mut n);
-    // The three velocity rows (IMU frame), read along an IMU-frame axis u.
+    // The three velocity rows (IMU frame), read along an IMU-frame axis u, with the gate's
+    // own σ in place of the update's σ_vel,v (isotropic both, so the frame does not matter).
+    assert_eq!(n[0], f.config().measurement.vel_v.powi(2));
+    let gate = f.config().measurement.stop_gate_sigma.powi(2);
     let along = |u: Vector3<f64>| {
         let hv = h.fixed_rows::<3>(0);
-        let s = hv * f.p * hv.transpose() + Matrix3::from_diagonal(&n.fixed_rows::<3>(0));
+        let s = hv * f.p * hv.transpose() + Matrix3::identity() * gate;
         let r_u = u.dot(&r.fixed_rows::<3>(0));
         r_u * r_u / (u.transpose() * s * u)[0]
     };
@@ -536,4 +539,31 @@ fn y_lat_and_y_up_say_as_much_per_second_at_any_rate() {
             "σ {s}° against {nominal}° at 100 Hz"
         );
     }
+}
+
+#[test]
+fn a_stop_at_walking_pace_is_refused_by_a_filter_sure_of_its_speed() {
+    // 2.8 m/s forward, known to 0.1 m/s: what the detector flagged on a KITTI drive averaged
+    // down to 50 Hz (2011_10_03_drive_0047 at 2.6 s), and what the paper's σ_vel,v let through.
+    let mut x = state();
+    let forward = x.vehicle_attitude() * Vector3::x();
+    x.chi = Se23::new(x.chi.rot, forward * 2.8, Vector3::zeros());
+    let mut p = Cov::identity() * 1e-6;
+    p.fixed_view_mut::<3, 3>(VEL, VEL).fill_diagonal(0.01);
+    let cfg = FilterConfig::default();
+    let gate = cfg.measurement.stop_gate_nis;
+    let f = Iekf::new(x, p, cfg);
+    assert_relative_eq!(
+        f.stop_nis(),
+        2.8f64.powi(2) / (0.01 + 0.25),
+        max_relative = 1e-9
+    );
+    assert!(f.stop_nis() > gate);
+    // With the update's own σ_vel,v = 1 m/s in its place, it would pass.
+    let mut paper = cfg;
+    paper.measurement.stop_gate_sigma = paper.measurement.vel_v;
+    assert!(Iekf::new(x, p, paper).stop_nis() < gate);
+    // At 1.5 m/s a stop is never refused, however sure the filter is.
+    x.chi = Se23::new(x.chi.rot, forward * 1.5, Vector3::zeros());
+    assert!(Iekf::new(x, p * 1e-3, cfg).stop_nis() < gate);
 }
