@@ -26,8 +26,9 @@
 //!   Their variances are scaled by dt_ref / dt as well (dt: the IMU's average interval), so
 //!   the constraint per second is the same at any rate. Measured on the 41 KITTI drives
 //!   averaged down to 50 and 25 Hz: t_rel 4.52 → 4.23 % and 4.96 → 4.29 % (at 100 Hz 3.32 →
-//!   3.33 %, from KITTI's jittered intervals). The stop's y_vel and y_ang are not scaled: that
-//!   made 50 Hz worse (4.60 %).
+//!   3.33 %, from KITTI's jittered intervals; 3.49 and 3.57 % since the stop gate has its own
+//!   σ, [`Iekf::stop_nis`]). The stop's y_vel and y_ang are not scaled: that made 50 Hz worse
+//!   (4.60 %).
 //!
 //! - The mounting R_c (vehicle ← IMU) is not in the paper. Its zero-lateral and zero-vertical
 //!   velocities hold in the vehicle frame, v_c = R_c Rᵀ v, not in the IMU's: an IMU turned by a
