@@ -381,17 +381,14 @@ pub fn run(
     cfg: &PipelineConfig,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Run, ReplayError> {
-    let (auto, given) = (init == InitChoice::Auto, cfg);
+    let auto = init == InitChoice::Auto;
+    let has_truth_start = seq.gt.first().is_some_and(|g| g.q.is_some());
     let first = seq
         .imu
         .first()
         .ok_or_else(|| ReplayError::Empty(seq.name.clone()))?;
     let init = match init {
-        InitChoice::Auto
-            if seq.gt.first().is_some_and(|g| g.q.is_some()) && !starts_stopped(&seq.gt) =>
-        {
-            InitChoice::Truth
-        }
+        InitChoice::Auto if has_truth_start && !starts_stopped(&seq.gt) => InitChoice::Truth,
         InitChoice::Auto => InitChoice::Stop,
         other => other,
     };
@@ -428,12 +425,12 @@ pub fn run(
         _ => InitMode::Stop(InitPose::Table(init_pose_table(&seq.gt))),
     };
     let (det, thresholds) = detector.build(Some(seq), cfg.thresholds)?;
-    let cfg = PipelineConfig {
+    let run_cfg = PipelineConfig {
         pure_integration: method == Method::Imu,
         thresholds,
         ..*cfg
     };
-    let mut pipeline = Pipeline::new(cfg, det, mode);
+    let mut pipeline = Pipeline::new(run_cfg, det, mode);
     let mut outputs = Vec::with_capacity(seq.imu.len());
     let mut rejected = Vec::new();
     let n = seq.imu.len();
@@ -458,10 +455,9 @@ pub fn run(
         reference: pipeline.reference().copied(),
         fell_back: None,
     };
-    let has_truth_start = seq.gt.first().is_some_and(|g| g.q.is_some());
-    match r.never_initialised(&cfg) {
+    match r.never_initialised(cfg) {
         Some(why) if auto && init == InitChoice::Stop && has_truth_start => {
-            match run(seq, method, detector, InitChoice::Truth, given, progress) {
+            match run(seq, method, detector, InitChoice::Truth, cfg, progress) {
                 Ok(t) => Ok(Run {
                     fell_back: Some(why),
                     ..t

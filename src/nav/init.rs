@@ -579,19 +579,24 @@ mod tests {
         assert!(p.cholesky().is_some());
     }
 
+    /// 1.5 s at rest, ending at 2 s, for an IMU of attitude `imu` with no gyro bias.
+    fn at_rest(imu: &Rotation3<f64>) -> Alignment {
+        Alignment {
+            t_end: 2.0,
+            duration_s: 1.5,
+            samples: 150,
+            mean_acc: imu.inverse() * -GRAVITY,
+            mean_gyro: Vector3::zeros(),
+        }
+    }
+
     #[test]
     fn a_stop_start_gives_the_vehicle_the_heading_through_the_configured_mounting() {
         let cfg = InitConfig::default();
         let mut filter = FilterConfig::default();
         filter.mounting.rpy_deg = [0.0, 0.0, 6.0];
         let imu = deg(0.5, -1.0, 46.0);
-        let al = Alignment {
-            t_end: 2.0,
-            duration_s: 1.5,
-            samples: 150,
-            mean_acc: imu.inverse() * -GRAVITY,
-            mean_gyro: Vector3::zeros(),
-        };
+        let al = at_rest(&imu);
         let (x, p) = al.initial_state(40f64.to_radians(), Vector3::zeros(), &cfg, &filter);
         // Roll and pitch from gravity, heading about 40° + the mounting's 6°.
         let up = |r: &Rotation3<f64>| r.inverse() * Vector3::z();
@@ -650,13 +655,7 @@ mod tests {
         let cfg = InitConfig::default();
         let filter = FilterConfig::default();
         let imu = deg(0.5, -1.0, 40.0);
-        let al = Alignment {
-            t_end: 2.0,
-            duration_s: 1.5,
-            samples: 150,
-            mean_acc: imu.inverse() * -GRAVITY,
-            mean_gyro: Vector3::zeros(),
-        };
+        let al = at_rest(&imu);
         let at = Vector3::new(1500.0, -1300.0, 20.0);
         let (x, p) = al.initial_state(40f64.to_radians(), at, &cfg, &filter);
         heading_fix_keeps_the_position(&mut Iekf::new(x, p, filter), 43.0, &at, "stop start");
