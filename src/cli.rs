@@ -68,7 +68,7 @@ pub struct RunOptions {
     /// Initial state: self-initialise on a stop, or from ground truth.
     #[arg(long, value_enum, default_value_t = InitChoice::Auto)]
     pub init: InitChoice,
-    /// Detector model for `--detector lstm` (default: the shipped models/rinsw-default.safetensors).
+    /// Detector model for `--detector lstm` (default: the shipped models/rinsw-default.safetensors, built into the binary).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Decision thresholds vel,ang,lat,up (default: the model's, else 0.95,0.95,0.5,0.5).

@@ -19,7 +19,7 @@ pub struct DetectorEvalArgs {
     /// Sequence folders to score on (drives not used for training).
     #[arg(required = true)]
     pub sequences: Vec<PathBuf>,
-    /// Detector model (default: the shipped models/rinsw-default.safetensors).
+    /// Detector model (default: the shipped models/rinsw-default.safetensors, built into the binary).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Decision thresholds vel,ang,lat,up (default: the model's).
@@ -67,7 +67,7 @@ pub fn model_cmd(a: ModelArgs) -> Result<()> {
     let mut model = Model::load(&a.model)?;
     let cfg = &model.net.cfg;
     let th = cfg.thresholds;
-    println!("{}", a.model.display());
+    println!("{}", crate::detector::lstm::model_source(&a.model));
     println!(
         "  network: {:?} LSTM, {} layers × {} hidden, {} inputs ({:?})",
         cfg.arch,
@@ -274,7 +274,7 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
             })
             .collect();
         let doc = Doc {
-            model: model_path.display().to_string(),
+            model: crate::detector::lstm::model_source(&model_path),
             sequences: seqs.iter().map(|s| s.name.as_str()).collect(),
             detectors: &rows,
             sweep,
@@ -288,7 +288,7 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
                 .map(|s| s.name.as_str())
                 .collect::<Vec<_>>()
                 .join(", "),
-            model_path.display()
+            crate::detector::lstm::model_source(&model_path)
         );
         print!("{}", format_table(&rows));
         if !sweeps.is_empty() {

@@ -6,7 +6,7 @@
 use crate::dataset::labels::{ground_truth_labels, LabelConfig};
 use crate::dataset::{GtSample, Sequence};
 use crate::detector::amvd::{ClassicalConfig, ClassicalDetector};
-use crate::detector::lstm::{LstmDetector, Model, StreamWeights};
+use crate::detector::lstm::{LstmDetector, Model, StreamWeights, DEFAULT_MODEL};
 use crate::detector::oracle::OracleDetector;
 use crate::detector::{Detector, NoDetector, Thresholds};
 use crate::eval::TrajPoint;
@@ -19,7 +19,7 @@ use crate::pipeline::{
 };
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Which detector feeds the filter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
@@ -35,22 +35,10 @@ pub enum DetectorKind {
     Amvd,
 }
 
-/// The shipped default model, relative to the working directory or to this source tree.
-pub const DEFAULT_MODEL: &str = "models/rinsw-default.safetensors";
-
-/// Where the default model is: `models/` under the working directory, else under the source
-/// tree the binary was built from.
+/// The default detector model: [`DEFAULT_MODEL`] under the working directory if there is
+/// one, else the copy built into the binary (both are what `Model::load` reads for this path).
 pub fn default_model_path() -> PathBuf {
-    let local = PathBuf::from(DEFAULT_MODEL);
-    if local.is_file() {
-        return local;
-    }
-    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_MODEL);
-    if built.is_file() {
-        built
-    } else {
-        local
-    }
+    PathBuf::from(DEFAULT_MODEL)
 }
 
 /// A detector choice with what it needs.

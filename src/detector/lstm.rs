@@ -97,13 +97,33 @@ impl ModelConfig {
 
 const CONFIG_KEY: &str = "rinsw.config";
 
+/// The shipped default model, relative to the working directory: what `--model` and
+/// `[detector] model` default to.
+pub const DEFAULT_MODEL: &str = "models/rinsw-default.safetensors";
+
+/// The shipped default model, built into the binary. [`Model::load`] reads it for
+/// [`DEFAULT_MODEL`] where no such file is under the working directory, so a binary copied
+/// anywhere (a vehicle's /usr/local/bin, with no source tree) still has its detector; a file
+/// there wins (a model retrained in place).
+pub const BUILTIN_MODEL: &[u8] = include_bytes!("../../models/rinsw-default.safetensors");
+
+/// Where [`Model::load`] reads `path` from: the file, or the built-in copy of the default.
+pub fn model_source(path: &Path) -> String {
+    if path == Path::new(DEFAULT_MODEL) && !path.is_file() {
+        format!("{DEFAULT_MODEL} (built in)")
+    } else {
+        path.display().to_string()
+    }
+}
+
 /// Errors loading or running a model.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
-    #[error("{path}: {source}")]
+    // (Not a `source`: the message says it already, and anyhow's `{:#}` would say it twice.)
+    #[error("{path}: {reason}")]
     Io {
         path: String,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("{path}: not a valid safetensors model file: {msg}")]
     Corrupt { path: String, msg: String },
@@ -296,23 +316,33 @@ impl Model {
             path: p.clone(),
             msg: e.to_string(),
         })?;
-        std::fs::rename(&tmp, path).map_err(|source| ModelError::Io { path: p, source })
+        std::fs::rename(&tmp, path).map_err(|reason| ModelError::Io { path: p, reason })
     }
 
     /// Load a model file: configuration from its metadata, then every weight, each checked
     /// against the shape the configuration implies.
+    /// [`DEFAULT_MODEL`] with no such file on disk is the built-in copy ([`BUILTIN_MODEL`]).
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let p = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
-            path: p.clone(),
-            source,
-        })?;
+        match std::fs::read(path) {
+            Ok(bytes) => Self::from_bytes(&bytes, p),
+            Err(e)
+                if e.kind() == std::io::ErrorKind::NotFound && path == Path::new(DEFAULT_MODEL) =>
+            {
+                Self::from_bytes(BUILTIN_MODEL, model_source(path))
+            }
+            Err(reason) => Err(ModelError::Io { path: p, reason }),
+        }
+    }
+
+    /// [`Model::load`] from a model file's bytes; `p` names it in errors.
+    pub fn from_bytes(bytes: &[u8], p: String) -> Result<Self, ModelError> {
         let corrupt = |msg: String| ModelError::Corrupt {
             path: p.clone(),
             msg,
         };
         let (_, meta) =
-            safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| corrupt(e.to_string()))?;
+            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| corrupt(e.to_string()))?;
         let cfg_json = meta
             .metadata()
             .as_ref()
@@ -344,7 +374,7 @@ impl Model {
                 ),
             });
         }
-        let tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)
+        let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
             .map_err(|e| corrupt(e.to_string()))?;
         let model = Self::init(cfg, 0)?;
         {
