@@ -10,17 +10,10 @@ use rinsw::can::RINSW_DBC;
 use rinsw::config::Config;
 use rinsw::daemon::run::{run, Endpoint, Pace};
 use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig, Status};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 fn drive() -> Option<PathBuf> {
-    let d =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/kitti/2011_09_26_drive_0084");
-    if d.exists() {
-        Some(d)
-    } else {
-        eprintln!("skip: {} is absent", d.display());
-        None
-    }
+    rinsw::dataset::shared::dir("kitti/2011_09_26_drive_0084", "imu.csv")
 }
 
 fn tmp(name: &str) -> PathBuf {

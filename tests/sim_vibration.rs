@@ -7,13 +7,9 @@ use rinsw::sim::SpectraTable;
 
 #[test]
 fn the_shipped_spectra_are_a_measurement_of_the_shared_drives() {
-    let Some(root) = shared_data::dir("", "README.md") else {
-        return;
-    };
     let mut dirs = Vec::new();
     for source in ["comma2k19", "kitti", "vn100", "wid"] {
-        let Ok(rd) = std::fs::read_dir(root.join(source)) else {
-            eprintln!("skip: {source} absent");
+        let Some(Ok(rd)) = shared_data::dir(source, "").map(std::fs::read_dir) else {
             return;
         };
         dirs.extend(

@@ -57,10 +57,6 @@ fn bus(scenario: &str) -> Option<MutexGuard<'static, ()>> {
     }
 }
 
-fn shared() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data")
-}
-
 /// A real drive as IMU frames of the built-in DBC.
 struct Drive {
     samples: Vec<ImuSample>,
@@ -69,11 +65,10 @@ struct Drive {
 }
 
 fn drive(scenario: &str) -> Option<Drive> {
-    let dir = shared().join("kitti/2011_09_26_drive_0084");
-    if !dir.exists() {
-        eprintln!("skip {scenario}: {} is absent", dir.display());
+    let Some(dir) = rinsw::dataset::shared::dir("kitti/2011_09_26_drive_0084", "imu.csv") else {
+        eprintln!("skip {scenario}");
         return None;
-    }
+    };
     let seq = rinsw::dataset::load(&dir).expect("drive");
     let mut enc = ImuEncoder::new(&db(), &CodecConfig::default()).expect("encoder");
     let frames = imu_records(&mut enc, &seq.imu, iface()).expect("encode");
@@ -434,7 +429,10 @@ fn replay_of_a_real_drive_with_bus_background_matches_offline() {
     let scenario = "replay";
     let Some(_bus) = bus(scenario) else { return };
     let Some(drive) = drive(scenario) else { return };
-    let can_log = shared().join("comma2k19/rav4_highway_60s/can.log");
+    let Some(comma) = rinsw::dataset::shared::dir("comma2k19/rav4_highway_60s", "can.log") else {
+        return;
+    };
+    let can_log = comma.join("can.log");
     let (mut background, _) = read_all(&can_log, Policy::Skip).expect("RAV4 log");
     let end_us = drive.frames.last().map_or(0, |r| r.t_us);
     let t0 = background.first().map_or(0, |r| r.t_us);

@@ -440,11 +440,9 @@ mod tests {
 
     #[test]
     fn shared_sequences_load() {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
-        if !root.exists() {
-            eprintln!("skip: {} absent", root.display());
+        let Some(root) = crate::dataset::shared::dir("", "") else {
             return;
-        }
+        };
         let mut count = 0;
         for source in ["kitti", "wid", "comma2k19"] {
             let Ok(entries) = std::fs::read_dir(root.join(source)) else {

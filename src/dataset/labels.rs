@@ -361,7 +361,7 @@ mod tests {
     use super::*;
     use crate::dataset::Rejections;
     use crate::nav::imu::ImuSample;
-    use std::path::{Path, PathBuf};
+    use std::path::PathBuf;
 
     fn imu_at(times: impl Iterator<Item = f64>) -> Vec<ImuSample> {
         times
@@ -613,11 +613,9 @@ mod tests {
     /// `--nocapture`): KITTI must match `info.json` within ±1.
     #[test]
     fn shared_data_stops() {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
-        if !root.exists() {
-            eprintln!("skip: {} absent", root.display());
+        let Some(root) = crate::dataset::shared::dir("", "") else {
             return;
-        }
+        };
         for source in ["kitti", "wid", "comma2k19"] {
             let Ok(entries) = std::fs::read_dir(root.join(source)) else {
                 continue;

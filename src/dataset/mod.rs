@@ -4,6 +4,7 @@
 pub mod csv_format;
 pub mod kaist;
 pub mod labels;
+pub mod shared;
 
 use crate::nav::imu::ImuSample;
 use nalgebra::{UnitQuaternion, Vector3};

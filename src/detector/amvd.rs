@@ -1093,13 +1093,7 @@ mod tests {
     }
 
     fn data_root() -> Option<PathBuf> {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
-        if root.exists() {
-            Some(root)
-        } else {
-            eprintln!("skip: {} absent", root.display());
-            None
-        }
+        crate::dataset::shared::dir("", "")
     }
 
     fn load(dir: &Path) -> (Sequence, Truth) {

@@ -1,19 +1,11 @@
 //! The real drives of `../shared/data` for integration tests, or a printed reason to skip.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-/// `../shared/data/<sub>` when `<sub>/<probe>` is a file there; else prints why the test
-/// skips and returns `None`.
+/// `../shared/data/<sub>` when `<sub>/<probe>` is there; else prints why the test skips and
+/// returns `None` (fails under `RINSW_DATA_REQUIRED=1`): [`rinsw::dataset::shared::dir`].
 pub fn dir(sub: &str, probe: &str) -> Option<PathBuf> {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data")
-        .join(sub);
-    if d.join(probe).is_file() {
-        Some(d)
-    } else {
-        eprintln!("skip: {} is absent", d.join(probe).display());
-        None
-    }
+    rinsw::dataset::shared::dir(sub, probe)
 }
 
 /// One drive with the shipped detector under `--init auto`, and its Table I metrics.
