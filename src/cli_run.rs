@@ -58,12 +58,23 @@ pub fn run_cmd(a: RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// Logs to stderr at `[logging] filter` (RUST_LOG wins), in colour only on a terminal: under
+/// systemd stderr is the journal, where escape codes would land as text. The journal stamps
+/// each line itself (systemd sets JOURNAL_STREAM for it), so the lines carry no time there.
 fn init_logging(filter: &str) {
+    use std::io::IsTerminal;
+    // (`filter` was checked with the configuration: `[logging] filter`.)
     let env = tracing_subscriber::EnvFilter::try_from_default_env()
         .or_else(|_| tracing_subscriber::EnvFilter::try_new(filter))
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
+    let colour = std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none();
+    let fmt = tracing_subscriber::fmt()
         .with_env_filter(env)
         .with_writer(std::io::stderr)
-        .try_init();
+        .with_ansi(colour);
+    let _ = if std::env::var_os("JOURNAL_STREAM").is_some() {
+        fmt.without_time().try_init()
+    } else {
+        fmt.try_init()
+    };
 }

@@ -346,3 +346,12 @@ fn mistyped_environment_overrides_are_caught() {
         "{m}"
     );
 }
+
+#[test]
+fn a_log_filter_that_tracing_cannot_read_is_refused() {
+    let m = msg("[logging]\nfilter = \"rinsw=loud\"\n");
+    assert!(m.contains("logging.filter"), "{m}");
+    assert!(m.contains("not a tracing filter"), "{m}");
+    let ok = Config::from_toml_str("[logging]\nfilter = \"rinsw=debug,warn\"\n").expect("valid");
+    assert_eq!(ok.logging.filter, "rinsw=debug,warn");
+}

@@ -44,6 +44,11 @@ fn missing_interface_is_retried_and_sigterm_stops_cleanly() {
         "expected repeated, logged retries, saw {retries}"
     );
     assert!(log.contains("SIGTERM"), "the shutdown must be logged");
+    // stderr is a pipe here, as under systemd (the journal): plain text, no colour codes.
+    assert!(
+        !log.contains('\u{1b}'),
+        "escape codes in a log that is not a terminal"
+    );
     assert!(
         !dir.join("state.json").exists(),
         "no state without a running filter"

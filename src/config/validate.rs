@@ -43,6 +43,16 @@ pub(super) fn check(c: &Config) -> Vec<(String, String)> {
         );
     }
 
+    if let Err(e) = tracing_subscriber::EnvFilter::try_new(&c.logging.filter) {
+        v.bad(
+            "logging.filter",
+            format!(
+                "'{}' is not a tracing filter ({e}); e.g. \"info\" or \"rinsw=debug,warn\"",
+                c.logging.filter
+            ),
+        );
+    }
+
     let det = &c.detector;
     if det.kind == DetectorKind::Oracle {
         v.bad(
