@@ -63,13 +63,21 @@ if [ "$mode" = never ] || { [ "$mode" = auto ] && host_has_vcan; }; then
   fi
 fi
 
-kernel=${RINSW_VM_KERNEL:-$(ls -1 /boot/vmlinuz-*-amd64 2>/dev/null | sort -V | tail -n 1)}
+# (`|| true`: with no kernel image ls fails, and under set -e / pipefail the script would end
+# here with status 2 and no word of why.)
+kernel=${RINSW_VM_KERNEL:-$(ls -1 /boot/vmlinuz-*-amd64 2>/dev/null | sort -V | tail -n 1 || true)}
+# Everything the VM needs, checked at once, so one message says all that is missing.
+missing=()
 if [ -z "$kernel" ] || [ ! -r "$kernel" ]; then
-  echo "run-tests: this kernel has no vcan and no VM kernel was found (apt-get install linux-image-amd64)" >&2
-  exit 1
+  missing+=("a kernel image to boot: apt-get install linux-image-amd64 (or set RINSW_VM_KERNEL)")
 fi
-if ! command -v vng >/dev/null 2>&1; then
-  echo "run-tests: this kernel has no vcan and virtme-ng is missing (pip install virtme-ng)" >&2
+command -v vng >/dev/null 2>&1 || missing+=("virtme-ng: pip install virtme-ng")
+command -v qemu-system-x86_64 >/dev/null 2>&1 || missing+=("QEMU: apt-get install qemu-system-x86")
+command -v busybox >/dev/null 2>&1 || missing+=("busybox (virtme-ng's init): apt-get install busybox-static")
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "run-tests: this kernel ($(uname -r)) has no vcan, and the VM that would give it cannot start; missing:" >&2
+  for m in "${missing[@]}"; do echo "  - $m" >&2; done
+  echo "(.ci/run installs all of them)" >&2
   exit 1
 fi
 rw="$root/target/vcan-vm"
