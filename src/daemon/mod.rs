@@ -3,3 +3,4 @@ pub mod gateway;
 pub mod notify;
 pub mod run;
 pub mod state;
+pub mod state_writer;

@@ -6,8 +6,10 @@
 //!   the interface is missing or goes down) or a candump log (original timing or as fast as
 //!   possible);
 //! - the pipeline thread (never a tokio worker): [`Gateway::on_frame`], the systemd watchdog
-//!   pings, READY after the first sample, the periodic state file;
-//! - a writer: SocketCAN or a candump log.
+//!   pings, READY after the first sample, a snapshot of the state every `state_period_s`;
+//! - a writer: SocketCAN or a candump log;
+//! - the state file's writer ([`StateWriter`]), so the pipeline thread never waits on the
+//!   disk (an atomic write has two fsyncs).
 //!
 //! SIGTERM / SIGINT stop the reader; the pipeline drains what was received, writes the state
 //! file and the final counters, and everything exits cleanly. A log replayed with `--pace fast`
@@ -15,6 +17,7 @@
 //! `rinsw replay` (a test checks it).
 
 use super::gateway::{Gateway, Step};
+use super::state_writer::StateWriter;
 use super::{notify, state};
 use crate::can::codec::{ImuAssembler, NavEncoder, NAV_FRAMES};
 use crate::can::dbc::Database;
@@ -56,7 +59,12 @@ pub struct Summary {
     /// Socket output (zero for a log).
     pub output: OutputCounters,
     pub warm_start: bool,
+    /// State files written.
     pub state_writes: u64,
+    /// Snapshots replaced by a newer one while the disk was busy (only the latest is kept).
+    pub state_superseded: u64,
+    /// State files that could not be written (each logged).
+    pub state_write_failures: u64,
     /// Peak resident memory of the process (VmHWM), kB; 0 where /proc is absent.
     pub peak_rss_kb: u64,
 }
@@ -168,11 +176,13 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
             })?
     };
 
+    let states = StateWriter::spawn(cfg.daemon.state_file.clone())?;
+
     let mut summary = Summary {
         warm_start: warm,
         ..Summary::default()
     };
-    pipeline_loop(&mut gateway, cfg, &in_rx, &out_tx, &mut summary);
+    pipeline_loop(&mut gateway, cfg, &in_rx, &out_tx, &states);
     // Hang up both ways: a reader blocked on a full queue (the pipeline stopped early) gets an
     // error instead of waiting forever, and the writer sees the end of its input.
     drop(in_rx);
@@ -183,7 +193,10 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
     let written = writer
         .join()
         .map_err(|_| anyhow::anyhow!("writer thread panicked"))?;
-    save_state(&gateway, cfg, &mut summary);
+    let writes = states.finish(snapshot(&gateway));
+    summary.state_writes = writes.written;
+    summary.state_superseded = writes.superseded;
+    summary.state_write_failures = writes.failed;
     if gateway.last_running().is_none() {
         let p = gateway.pipeline();
         tracing::warn!(
@@ -207,7 +220,7 @@ fn pipeline_loop(
     cfg: &Config,
     rx: &Receiver<In>,
     tx: &SyncSender<(f64, [CanFrame; NAV_FRAMES])>,
-    summary: &mut Summary,
+    states: &StateWriter,
 ) {
     let ping = notify::watchdog_ping_period().filter(|_| cfg.daemon.watchdog);
     let mut last_ping = Instant::now();
@@ -266,7 +279,9 @@ fn pipeline_loop(
             Step::Nothing => {}
         }
         if last_state.elapsed() >= state_period {
-            save_state(gateway, cfg, summary);
+            if let Some(s) = snapshot(gateway) {
+                states.offer(s);
+            }
             last_state = Instant::now();
         }
     }
@@ -318,16 +333,16 @@ fn note_refused_stop(gateway: &Gateway, seen: &mut u64) {
     }
 }
 
-fn save_state(gateway: &Gateway, cfg: &Config, summary: &mut Summary) {
+/// The state to save: the last running one, with the at-rest reference (none before the
+/// filter ran).
+fn snapshot(gateway: &Gateway) -> Option<state::State> {
     let (Some(out), Some(f)) = (gateway.last_running(), gateway.pipeline().filter()) else {
-        return;
+        return None;
     };
-    let s = state::State::new(&out.state, &f.p, out.t, state::unix_ms_now())
-        .with_reference(gateway.pipeline().reference().copied());
-    match state::save_atomic(&cfg.daemon.state_file, &s) {
-        Ok(()) => summary.state_writes += 1,
-        Err(e) => tracing::warn!(error = %e, "state file not written"),
-    }
+    Some(
+        state::State::new(&out.state, &f.p, out.t, state::unix_ms_now())
+            .with_reference(gateway.pipeline().reference().copied()),
+    )
 }
 
 fn read_log(path: &Path, pace: Pace, tx: &SyncSender<In>, stop: &AtomicBool) -> Result<()> {
