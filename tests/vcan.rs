@@ -108,7 +108,12 @@ fn start_daemon(dir: &Path, name: &str) -> DaemonChild {
 }
 
 fn start_daemon_with(dir: &Path, name: &str, args: &[&str]) -> DaemonChild {
-    let env = [
+    start_daemon_env(dir, name, args, &[])
+}
+
+/// [`start_daemon_with`], with more configuration from the environment.
+fn start_daemon_env(dir: &Path, name: &str, args: &[&str], more: &[(&str, String)]) -> DaemonChild {
+    let mut env = vec![
         ("RINSW_DAEMON__INPUT_INTERFACE", IF.to_string()),
         ("RINSW_DAEMON__OUTPUT_INTERFACE", IF.to_string()),
         (
@@ -118,6 +123,7 @@ fn start_daemon_with(dir: &Path, name: &str, args: &[&str]) -> DaemonChild {
         ("RINSW_DAEMON__RETRY_INITIAL_MS", "20".to_string()),
         ("RINSW_DAEMON__RETRY_MAX_MS", "200".to_string()),
     ];
+    env.extend(more.iter().cloned());
     let mut d = DaemonChild::spawn(
         Path::new(env!("CARGO_BIN_EXE_rinsw")),
         dir,
@@ -804,6 +810,80 @@ fn sigterm_then_restart_warm_starts_from_the_state_file() {
         "the state file keeps the mounting"
     );
     assert!(dmount < 0.1, "mounting continues ({dmount} deg step)");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `kill -9` mid-drive: no shutdown, so no last state file. The periodic one (every second
+/// here) is whole, written by atomic replace, and a new daemon warm-starts from it: its outputs
+/// equal the offline pipeline resumed from that file.
+#[test]
+fn kill_9_mid_drive_then_restart_warm_starts_from_the_last_periodic_state() {
+    let scenario = "kill-9";
+    let Some(_bus) = bus(scenario) else { return };
+    let Some(drive) = drive(scenario) else { return };
+    let (first, second) = split_at(&drive, 20.0);
+    let dir = tmpdir(scenario);
+    let period = [("RINSW_DAEMON__STATE_PERIOD_S", "1".to_string())];
+
+    let a = start_daemon_env(&dir, "daemon-a", &[], &period);
+    let listener = listen();
+    play(&first);
+    let off_a = offline(&first, cold());
+    let expected = NAV_FRAMES as u64 * off_a.outputs.len() as u64;
+    assert!(
+        listener.wait_for(expected, Duration::from_secs(30)),
+        "the outputs of the first part did not arrive:\n{}",
+        a.log_text()
+    );
+    let killed = a.kill().expect("kill -9");
+    let _ = listener.finish();
+    assert!(
+        !killed.status.success(),
+        "killed, not exited: {:?}",
+        killed.status
+    );
+    let state = rinsw::daemon::state::load(&dir.join("state.json"))
+        .expect("the state file after kill -9 is whole")
+        .expect("a periodic state was written");
+    let (t0, t1) = (
+        off_a
+            .outputs
+            .iter()
+            .find(|o| o.status == Status::Running)
+            .expect("ran")
+            .t,
+        off_a.outputs.last().expect("outputs").t,
+    );
+    assert!(
+        state.t >= t0 && state.t <= t1,
+        "state at t = {} from the run ({t0}..{t1})",
+        state.t
+    );
+
+    let b = start_daemon_env(&dir, "daemon-b", &[], &period);
+    let listener = listen();
+    play(&second);
+    let run_b = finish(
+        b,
+        listener,
+        &second,
+        InitMode::Resume(
+            Box::new(state.to_nav(&rinsw::nav::iekf::FilterConfig::default())),
+            state.t,
+        ),
+    );
+    run_b.check_and_print(
+        &format!("{scenario} (after restart, vs the offline pipeline resumed from the file)"),
+        second.len() as u64,
+        second.len() as u64,
+        &format!(
+            "; state of t = {:.2} s, {:.2} s before the kill",
+            state.t,
+            t1 - state.t
+        ),
+    );
+    assert_eq!(run_b.summary["warm_start"], true);
+    assert!(run_b.decoded.first().is_some_and(|d| d.running));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -81,6 +81,17 @@ impl DaemonChild {
         false
     }
 
+    /// SIGKILL (`kill -9`: no shutdown, no last state file, no summary) and wait for the end.
+    pub fn kill(mut self) -> io::Result<Ended> {
+        self.child.kill()?;
+        let status = self.child.wait()?;
+        Ok(Ended {
+            status,
+            log: self.log_text(),
+            summary: None,
+        })
+    }
+
     /// SIGTERM, then wait for the exit (SIGKILL after `grace`).
     pub fn terminate(mut self, grace: Duration) -> io::Result<Ended> {
         let pid = self.child.id().to_string();
