@@ -48,7 +48,7 @@ pub enum Command {
     Decode(crate::cli_can::DecodeArgs),
     /// Send a candump -L log onto a SocketCAN interface with its timing (replay a drive on vcan).
     Play(crate::cli_vcan::PlayArgs),
-    /// CAN in -> CAN out latency of the daemon on a live (v)CAN interface: p50 / p99 / max.
+    /// CAN in -> CAN out latency of the daemon on a live (v)CAN interface: p50 / p99 / max, beside a bare echo's.
     BenchLatency(crate::cli_vcan::BenchLatencyArgs),
     /// Leave one IMU out: train without it, score on it, beside the fair and the ideal AMVD.
     Loio(crate::cli_loio::LoioArgs),

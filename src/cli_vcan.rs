@@ -98,7 +98,7 @@ pub struct BenchLatencyArgs {
     /// vcan-scripts/run-tests.sh does inside its VM).
     #[arg(long)]
     pub emulated: bool,
-    /// Print the result as JSON.
+    /// Print the result as JSON (one line: `latency`, the bare echo's `echo`, their ratios).
     #[arg(long)]
     pub json: bool,
 }
@@ -133,21 +133,90 @@ pub fn latencies(frames: &[(f64, CanFrame)], db: &Database) -> Result<Latency> {
             }
         }
     }
-    lat.sort_by(f64::total_cmp);
-    let pct = |q: f64| -> f64 {
-        if lat.is_empty() {
-            return f64::NAN;
+    Ok(Latency::of(sent.len(), lat))
+}
+
+impl Latency {
+    /// Percentiles of `delays_us` (NaN without any), out of `samples` sent.
+    fn of(samples: usize, mut delays_us: Vec<f64>) -> Self {
+        delays_us.sort_by(f64::total_cmp);
+        let pct = |q: f64| -> f64 {
+            if delays_us.is_empty() {
+                return f64::NAN;
+            }
+            let i = ((q * delays_us.len() as f64).ceil() as usize).clamp(1, delays_us.len()) - 1;
+            delays_us[i]
+        };
+        Latency {
+            samples,
+            matched: delays_us.len(),
+            p50_us: pct(0.50),
+            p99_us: pct(0.99),
+            max_us: delays_us.last().copied().unwrap_or(f64::NAN),
         }
-        let i = ((q * lat.len() as f64).ceil() as usize).clamp(1, lat.len()) - 1;
-        lat[i]
+    }
+}
+
+/// The identifier of the echo's answers: extended, and in no message of the built-in DBC.
+const ECHO_ID: u32 = 0x1FFF_0ECE;
+
+/// The bare echo's latency in a capture: each answer against the trigger frame before it.
+pub fn echo_latencies(frames: &[(f64, CanFrame)], trigger: (u32, bool)) -> Latency {
+    let mut last = None;
+    let mut triggers = 0;
+    let mut delays = Vec::new();
+    for (t, f) in frames {
+        if (f.id, f.extended) == trigger {
+            last = Some(*t);
+            triggers += 1;
+        } else if (f.id, f.extended) == (ECHO_ID, true) {
+            if let Some(t_in) = last.take() {
+                delays.push((t - t_in) * 1e6);
+            }
+        }
+    }
+    Latency::of(triggers, delays)
+}
+
+/// The frame that completes a sample: the last of each time stamp's group, the commonest.
+fn completing_id(records: &[LogRecord]) -> Option<(u32, bool)> {
+    let mut counts: HashMap<(u32, bool), usize> = HashMap::new();
+    for (k, r) in records.iter().enumerate() {
+        if records.get(k + 1).is_none_or(|next| next.t_us != r.t_us) {
+            *counts.entry((r.frame.id, r.frame.extended)).or_default() += 1;
+        }
+    }
+    counts
+        .into_iter()
+        .max_by_key(|&(id, n)| (n, id))
+        .map(|(id, _)| id)
+}
+
+/// Capture `ids` on `ifname` while `records` are played on it with their timing (what answers
+/// them, the daemon or the echo, is started before and stopped after by the caller).
+fn play_and_capture(
+    sock: &socketcan::CanFdSocket,
+    ifname: &str,
+    ids: Vec<(u32, bool)>,
+    records: &[LogRecord],
+) -> Result<(socket::Capture, socket::PlayStats)> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let cap = {
+        let stop = stop.clone();
+        let ifname = ifname.to_string();
+        std::thread::spawn(move || {
+            socket::capture(&ifname, &ids, &stop, &std::sync::atomic::AtomicU64::new(0))
+        })
     };
-    Ok(Latency {
-        samples: sent.len(),
-        matched: lat.len(),
-        p50_us: pct(0.50),
-        p99_us: pct(0.99),
-        max_us: lat.last().copied().unwrap_or(f64::NAN),
-    })
+    std::thread::sleep(Duration::from_millis(200));
+    let played = socket::play(sock, records, Pace::Original, &AtomicBool::new(false));
+    std::thread::sleep(Duration::from_millis(500));
+    stop.store(true, Ordering::Relaxed);
+    let cap = cap
+        .join()
+        .map_err(|_| anyhow::anyhow!("capture thread panicked"))?;
+    let played = played.with_context(|| format!("sending on {ifname}"))?;
+    Ok((cap, played))
 }
 
 pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
@@ -184,7 +253,6 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
         bail!("the daemon did not open {ifname} within 120 s:\n{text}");
     }
 
-    let stop = Arc::new(AtomicBool::new(false));
     let mut ids: Vec<(u32, bool)> = ImuAssembler::new(&db, &CodecConfig::default())?
         .input_ids()
         .collect();
@@ -194,24 +262,30 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
             .iter()
             .map(|&id| (id, false)),
     );
-    let cap = {
-        let stop = stop.clone();
-        let ifname = ifname.clone();
-        std::thread::spawn(move || {
-            socket::capture(&ifname, &ids, &stop, &std::sync::atomic::AtomicU64::new(0))
-        })
-    };
-    std::thread::sleep(Duration::from_millis(200));
-    let played = socket::play(&sock, &records, Pace::Original, &AtomicBool::new(false));
-    std::thread::sleep(Duration::from_millis(500));
+    let (cap, played) = play_and_capture(&sock, ifname, ids, &records)?;
     let ended = daemon.terminate(Duration::from_secs(30))?;
-    stop.store(true, Ordering::Relaxed);
-    let cap = cap
-        .join()
-        .map_err(|_| anyhow::anyhow!("capture thread panicked"))?;
-    let played = played.with_context(|| format!("sending on {ifname}"))?;
     let l = latencies(&cap.frames, &db)?;
     let _ = std::fs::remove_dir_all(&dir);
+
+    // The floor on the same interface, the same traffic, the same hour: a bare echo of the
+    // frame that completes each sample.
+    let trigger = completing_id(&records).context("no IMU frames to send")?;
+    let stop_echo = Arc::new(AtomicBool::new(false));
+    let echo = {
+        let stop = stop_echo.clone();
+        let ifname = ifname.clone();
+        std::thread::spawn(move || socket::echo(&ifname, trigger, ECHO_ID, &stop))
+    };
+    let echoed = play_and_capture(&sock, ifname, vec![trigger, (ECHO_ID, true)], &records);
+    stop_echo.store(true, Ordering::Relaxed);
+    let answered = echo
+        .join()
+        .map_err(|_| anyhow::anyhow!("echo thread panicked"))?
+        .with_context(|| format!("echo on {ifname}"))?;
+    let (echo_cap, _) = echoed?;
+    let e = echo_latencies(&echo_cap.frames, trigger);
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    let (r50, r99) = (ratio(l.p50_us, e.p50_us), ratio(l.p99_us, e.p99_us));
 
     let emulated = a.emulated || std::env::var("RINSW_EMULATED").is_ok_and(|v| v == "1");
     let kind = if emulated {
@@ -223,14 +297,19 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
         println!(
             "{}",
             serde_json::json!({"interface": ifname, "detector": a.detector, "emulated": emulated,
-                "frames_sent": played.sent, "capture_drops": cap.drops, "latency": l})
+                "frames_sent": played.sent, "capture_drops": cap.drops + echo_cap.drops,
+                "latency": l, "echo": e, "echo_answered": answered,
+                "ratio_p50": r50, "ratio_p99": r99})
         );
     } else {
         println!(
             "CAN in -> CAN out latency on {ifname}, detector {} ({kind}):\n  \
              {} samples sent ({} frames), {} output cycles matched, capture drops {}\n  \
-             p50 {:.0} us, p99 {:.0} us, max {:.0} us",
-            a.detector, l.samples, played.sent, l.matched, cap.drops, l.p50_us, l.p99_us, l.max_us
+             p50 {:.0} us, p99 {:.0} us, max {:.0} us\n  \
+             bare echo on the same interface ({} of {} answered): p50 {:.0} us, p99 {:.0} us, max {:.0} us\n  \
+             daemon / echo: p50 {:.2}x, p99 {:.2}x",
+            a.detector, l.samples, played.sent, l.matched, cap.drops, l.p50_us, l.p99_us, l.max_us,
+            e.matched, e.samples, e.p50_us, e.p99_us, e.max_us, r50, r99
         );
     }
     if !ended.status.success() {
@@ -287,5 +366,39 @@ mod tests {
         assert!((l.p50_us - 300.0).abs() < 1e-3, "{l:?}");
         assert!((l.max_us - 400.0).abs() < 1e-3, "{l:?}");
         assert!((l.p99_us - 400.0).abs() < 1e-3, "{l:?}");
+    }
+
+    /// The echo's answers against the trigger frame before each; other frames ignored, an
+    /// unanswered trigger counted but not matched.
+    #[test]
+    fn echo_latencies_pair_each_answer_with_its_trigger() {
+        let trigger = (0x100, false);
+        let f = |id: u32, ext: bool| CanFrame::new(id, ext, &[1, 2]).expect("frame");
+        let frames = [
+            (1.000, f(0x100, false)),
+            (1.0002, f(0x200, false)),
+            (1.0005, f(ECHO_ID, true)),
+            (1.010, f(0x100, false)), // never answered
+            (1.020, f(0x100, false)),
+            (1.0201, f(ECHO_ID, true)),
+        ];
+        let e = echo_latencies(&frames, trigger);
+        assert_eq!((e.samples, e.matched), (3, 2));
+        assert!((e.p50_us - 100.0).abs() < 1e-3, "{e:?}");
+        assert!((e.max_us - 500.0).abs() < 1e-3, "{e:?}");
+    }
+
+    #[test]
+    fn the_completing_frame_is_the_last_of_each_sample() {
+        let db = Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc");
+        let mut enc = ImuEncoder::new(&db, &CodecConfig::default()).expect("encoder");
+        let samples: Vec<ImuSample> = (0..5)
+            .map(|k| ImuSample::new(0.01 * k as f64, Vector3::zeros(), Vector3::z() * 9.8))
+            .collect();
+        let iface = Iface::new("can0").expect("iface");
+        let records = log::imu_records(&mut enc, &samples, iface).expect("records");
+        let last = records.last().expect("frames").frame;
+        assert!(records.len() > samples.len(), "several frames per sample");
+        assert_eq!(completing_id(&records), Some((last.id, last.extended)));
     }
 }

@@ -31,8 +31,13 @@ if [ "${1:-}" = "--inside" ]; then
   rc=0
   "$test_bin" --test-threads=1 --nocapture "$@" || rc=$?
   if [ $# -eq 0 ]; then
-    echo "== rinsw bench-latency (20 s of 100 Hz IMU frames through the daemon on vcan0)"
-    "$root/target/debug/rinsw" bench-latency --interface vcan0 --seconds 20 || rc=$?
+    echo "== rinsw bench-latency (20 s of 100 Hz IMU frames through the daemon on vcan0, then through a bare echo)"
+    # One line, the JSON: daemon and echo p50 / p99 / max (µs) and their ratios.
+    if json=$("$root/target/debug/rinsw" bench-latency --interface vcan0 --seconds 20 --json); then
+      echo "bench-latency: $json"
+    else
+      rc=1
+    fi
   fi
   [ -n "${RINSW_VCAN_RC:-}" ] && echo "$rc" > "$RINSW_VCAN_RC"
   exit "$rc"

@@ -239,6 +239,40 @@ pub struct Capture {
     pub opens: u64,
 }
 
+/// A bare echo on `ifname`, the floor of any CAN-in → CAN-out path on this interface and
+/// machine: every frame with identifier `trigger` is answered at once, from one blocking socket
+/// in the calling thread, by a frame of identifier `answer` (extended) with its payload, until
+/// `stop`. Returns the frames answered.
+pub fn echo(ifname: &str, trigger: (u32, bool), answer: u32, stop: &AtomicBool) -> io::Result<u64> {
+    let sock = socketcan::CanFdSocket::open(ifname)?;
+    sock.set_filters(&filters_for(&[trigger]))?;
+    sock.set_read_timeout(Duration::from_millis(50))?;
+    let mut answered = 0;
+    while !stop.load(Ordering::Relaxed) {
+        let f = match sock.read_frame() {
+            Ok(f) => f,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                ) =>
+            {
+                continue
+            }
+            Err(e) => return Err(e),
+        };
+        let Some(reply) = from_socket_frame(&f)
+            .and_then(|f| CanFrame::new(answer, true, &f.payload()[..f.payload().len().min(8)]))
+            .and_then(|r| to_socket_frame(&r))
+        else {
+            continue;
+        };
+        sock.write_frame(&reply)?;
+        answered += 1;
+    }
+    Ok(answered)
+}
+
 /// Receive buffer of capture sockets: several seconds of a busy bus.
 const CAPTURE_RCVBUF: usize = 4 << 20;
 
