@@ -146,6 +146,8 @@ fn load_dbc(path: Option<&Path>) -> Result<Database> {
 /// Run until the input ends (logs) or a signal arrives (sockets).
 pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Result<Summary> {
     let (mut gateway, warm) = build_gateway(cfg)?;
+    // (First of the threads: a failure to start it leaves none of the others running.)
+    let states = StateWriter::spawn(cfg.daemon.state_file.clone())?;
     let stop = Arc::new(AtomicBool::new(false));
     install_signal_handlers(&stop)?;
     let (in_tx, in_rx) = sync_channel::<In>(QUEUE);
@@ -175,8 +177,6 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
                 Endpoint::Socket(ifname) => write_socket(&ifname, retry, out_rx, &stop),
             })?
     };
-
-    let states = StateWriter::spawn(cfg.daemon.state_file.clone())?;
 
     let mut summary = Summary {
         warm_start: warm,

@@ -321,6 +321,7 @@ impl Model {
 
     /// Load a model file: configuration from its metadata, then every weight, each checked
     /// against the shape the configuration implies.
+    ///
     /// [`DEFAULT_MODEL`] with no such file on disk is the built-in copy ([`BUILTIN_MODEL`]).
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let p = path.display().to_string();
