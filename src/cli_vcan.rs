@@ -1,7 +1,7 @@
 //! `rinsw play` (a candump log onto a SocketCAN interface, with its timing) and
 //! `rinsw bench-latency` (CAN in → CAN out latency of the daemon on a live interface).
 
-use crate::can::codec::{CodecConfig, ImuAssembler, NavDecoder, Outcome};
+use crate::can::codec::{CodecConfig, ImuAssembler, NavDecoder, Outcome, NAV_FRAMES};
 use crate::can::dbc::Database;
 use crate::can::log::{self, Iface, LogRecord, Pace, Policy};
 use crate::can::{socket, CanFrame, RINSW_DBC};
@@ -160,22 +160,52 @@ impl Latency {
 /// The identifier of the echo's answers: extended, and in no message of the built-in DBC.
 const ECHO_ID: u32 = 0x1FFF_0ECE;
 
-/// The bare echo's latency in a capture: each answer against the trigger frame before it.
-pub fn echo_latencies(frames: &[(f64, CanFrame)], trigger: (u32, bool)) -> Latency {
+/// The bare echo's latency in a capture: the last frame of each answer of `burst` frames
+/// against the trigger frame before it.
+pub fn echo_latencies(frames: &[(f64, CanFrame)], trigger: (u32, bool), burst: usize) -> Latency {
     let mut last = None;
+    let mut answers = 0;
     let mut triggers = 0;
     let mut delays = Vec::new();
     for (t, f) in frames {
         if (f.id, f.extended) == trigger {
             last = Some(*t);
+            answers = 0;
             triggers += 1;
         } else if (f.id, f.extended) == (ECHO_ID, true) {
-            if let Some(t_in) = last.take() {
-                delays.push((t - t_in) * 1e6);
+            answers += 1;
+            if answers == burst {
+                if let Some(t_in) = last.take() {
+                    delays.push((t - t_in) * 1e6);
+                }
             }
         }
     }
     Latency::of(triggers, delays)
+}
+
+/// A bare echo of each sample's completing frame on `ifname` while `records` are played:
+/// `burst` answers each time.
+fn echo_run(
+    sock: &socketcan::CanFdSocket,
+    ifname: &str,
+    records: &[LogRecord],
+    trigger: (u32, bool),
+    burst: usize,
+) -> Result<(Latency, u64)> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let echo = {
+        let stop = stop.clone();
+        let ifname = ifname.to_string();
+        std::thread::spawn(move || socket::echo(&ifname, trigger, ECHO_ID, burst, &stop))
+    };
+    let echoed = play_and_capture(sock, ifname, vec![trigger, (ECHO_ID, true)], records);
+    stop.store(true, Ordering::Relaxed);
+    echo.join()
+        .map_err(|_| anyhow::anyhow!("echo thread panicked"))?
+        .with_context(|| format!("echo on {ifname}"))?;
+    let (cap, _) = echoed?;
+    Ok((echo_latencies(&cap.frames, trigger, burst), cap.drops))
 }
 
 /// The frame that completes a sample: the last of each time stamp's group, the commonest.
@@ -268,22 +298,11 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
     let _ = std::fs::remove_dir_all(&dir);
 
     // The floor on the same interface, the same traffic, the same hour: a bare echo of the
-    // frame that completes each sample.
+    // frame that completes each sample, answered by one frame, and by as many frames as a
+    // navigation cycle has (the floor of a gateway with this message plan).
     let trigger = completing_id(&records).context("no IMU frames to send")?;
-    let stop_echo = Arc::new(AtomicBool::new(false));
-    let echo = {
-        let stop = stop_echo.clone();
-        let ifname = ifname.clone();
-        std::thread::spawn(move || socket::echo(&ifname, trigger, ECHO_ID, &stop))
-    };
-    let echoed = play_and_capture(&sock, ifname, vec![trigger, (ECHO_ID, true)], &records);
-    stop_echo.store(true, Ordering::Relaxed);
-    let answered = echo
-        .join()
-        .map_err(|_| anyhow::anyhow!("echo thread panicked"))?
-        .with_context(|| format!("echo on {ifname}"))?;
-    let (echo_cap, _) = echoed?;
-    let e = echo_latencies(&echo_cap.frames, trigger);
+    let (e, drops_1) = echo_run(&sock, ifname, &records, trigger, 1)?;
+    let (ec, drops_c) = echo_run(&sock, ifname, &records, trigger, NAV_FRAMES)?;
     let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
     let (r50, r99) = (ratio(l.p50_us, e.p50_us), ratio(l.p99_us, e.p99_us));
 
@@ -297,9 +316,11 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
         println!(
             "{}",
             serde_json::json!({"interface": ifname, "detector": a.detector, "emulated": emulated,
-                "frames_sent": played.sent, "capture_drops": cap.drops + echo_cap.drops,
-                "latency": l, "echo": e, "echo_answered": answered,
-                "ratio_p50": r50, "ratio_p99": r99})
+                "frames_sent": played.sent, "capture_drops": cap.drops + drops_1 + drops_c,
+                "latency": l, "echo": e, "ratio_p50": r50, "ratio_p99": r99,
+                "echo_cycle_frames": NAV_FRAMES, "echo_cycle": ec,
+                "ratio_cycle_p50": ratio(l.p50_us, ec.p50_us),
+                "ratio_cycle_p99": ratio(l.p99_us, ec.p99_us)})
         );
     } else {
         println!(
@@ -307,9 +328,11 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
              {} samples sent ({} frames), {} output cycles matched, capture drops {}\n  \
              p50 {:.0} us, p99 {:.0} us, max {:.0} us\n  \
              bare echo on the same interface ({} of {} answered): p50 {:.0} us, p99 {:.0} us, max {:.0} us\n  \
-             daemon / echo: p50 {:.2}x, p99 {:.2}x",
+             daemon / echo: p50 {:.2}x, p99 {:.2}x\n  \
+             echo answering with a whole cycle ({} frames): p50 {:.0} us, p99 {:.0} us; daemon / it: p50 {:.2}x, p99 {:.2}x",
             a.detector, l.samples, played.sent, l.matched, cap.drops, l.p50_us, l.p99_us, l.max_us,
-            e.matched, e.samples, e.p50_us, e.p99_us, e.max_us, r50, r99
+            e.matched, e.samples, e.p50_us, e.p99_us, e.max_us, r50, r99,
+            NAV_FRAMES, ec.p50_us, ec.p99_us, ratio(l.p50_us, ec.p50_us), ratio(l.p99_us, ec.p99_us)
         );
     }
     if !ended.status.success() {
@@ -382,10 +405,19 @@ mod tests {
             (1.020, f(0x100, false)),
             (1.0201, f(ECHO_ID, true)),
         ];
-        let e = echo_latencies(&frames, trigger);
+        let e = echo_latencies(&frames, trigger, 1);
         assert_eq!((e.samples, e.matched), (3, 2));
         assert!((e.p50_us - 100.0).abs() < 1e-3, "{e:?}");
         assert!((e.max_us - 500.0).abs() < 1e-3, "{e:?}");
+        // Answers of two frames: the second one ends the answer.
+        let frames = [
+            (2.000, f(0x100, false)),
+            (2.0001, f(ECHO_ID, true)),
+            (2.0003, f(ECHO_ID, true)),
+        ];
+        let e = echo_latencies(&frames, trigger, 2);
+        assert_eq!((e.samples, e.matched), (1, 1));
+        assert!((e.p50_us - 300.0).abs() < 1e-3, "{e:?}");
     }
 
     #[test]

@@ -241,9 +241,15 @@ pub struct Capture {
 
 /// A bare echo on `ifname`, the floor of any CAN-in → CAN-out path on this interface and
 /// machine: every frame with identifier `trigger` is answered at once, from one blocking socket
-/// in the calling thread, by a frame of identifier `answer` (extended) with its payload, until
-/// `stop`. Returns the frames answered.
-pub fn echo(ifname: &str, trigger: (u32, bool), answer: u32, stop: &AtomicBool) -> io::Result<u64> {
+/// in the calling thread, by `burst` frames of identifier `answer` (extended) with its payload,
+/// until `stop`. Returns the frames answered.
+pub fn echo(
+    ifname: &str,
+    trigger: (u32, bool),
+    answer: u32,
+    burst: usize,
+    stop: &AtomicBool,
+) -> io::Result<u64> {
     let sock = socketcan::CanFdSocket::open(ifname)?;
     sock.set_filters(&filters_for(&[trigger]))?;
     sock.set_read_timeout(Duration::from_millis(50))?;
@@ -267,7 +273,9 @@ pub fn echo(ifname: &str, trigger: (u32, bool), answer: u32, stop: &AtomicBool) 
         else {
             continue;
         };
-        sock.write_frame(&reply)?;
+        for _ in 0..burst {
+            sock.write_frame(&reply)?;
+        }
         answered += 1;
     }
     Ok(answered)
