@@ -329,6 +329,24 @@ fn finish(
     finish_with(daemon, listener, offline(records, init))
 }
 
+/// A daemon restarted on `state` plays `records`; scored against the offline pipeline resumed
+/// from the same state.
+fn resume(
+    daemon: DaemonChild,
+    records: &[LogRecord],
+    state: &rinsw::daemon::state::State,
+) -> Finished {
+    let listener = listen();
+    play(records);
+    let from = state.to_nav(&rinsw::nav::iekf::FilterConfig::default());
+    finish(
+        daemon,
+        listener,
+        records,
+        InitMode::Resume(Box::new(from), state.t),
+    )
+}
+
 fn finish_with(daemon: DaemonChild, listener: Listener, off: Offline) -> Finished {
     let expected = NAV_FRAMES as u64 * off.outputs.len() as u64;
     let all_arrived = listener.wait_for(expected, Duration::from_secs(30));
@@ -766,18 +784,7 @@ fn sigterm_then_restart_warm_starts_from_the_state_file() {
     let last_t = run_a.off.outputs.last().expect("outputs").t;
     assert!((state.t - last_t).abs() < 1e-9, "state of the last sample");
 
-    let b = start_daemon(&dir, "daemon-b");
-    let listener = listen();
-    play(&second);
-    let run_b = finish(
-        b,
-        listener,
-        &second,
-        InitMode::Resume(
-            Box::new(state.to_nav(&rinsw::nav::iekf::FilterConfig::default())),
-            state.t,
-        ),
-    );
+    let run_b = resume(start_daemon(&dir, "daemon-b"), &second, &state);
     let (end_a, start_b) = (
         run_a.decoded.last().expect("a"),
         run_b.decoded.first().expect("b"),
@@ -860,17 +867,10 @@ fn kill_9_mid_drive_then_restart_warm_starts_from_the_last_periodic_state() {
         state.t
     );
 
-    let b = start_daemon_env(&dir, "daemon-b", &[], &period);
-    let listener = listen();
-    play(&second);
-    let run_b = finish(
-        b,
-        listener,
+    let run_b = resume(
+        start_daemon_env(&dir, "daemon-b", &[], &period),
         &second,
-        InitMode::Resume(
-            Box::new(state.to_nav(&rinsw::nav::iekf::FilterConfig::default())),
-            state.t,
-        ),
+        &state,
     );
     run_b.check_and_print(
         &format!("{scenario} (after restart, vs the offline pipeline resumed from the file)"),

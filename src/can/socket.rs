@@ -242,18 +242,17 @@ pub struct Capture {
 /// A bare echo on `ifname`, the floor of any CAN-in → CAN-out path on this interface and
 /// machine: every frame with identifier `trigger` is answered at once, from one blocking socket
 /// in the calling thread, by `burst` frames of identifier `answer` (extended) with its payload,
-/// until `stop`. Returns the frames answered.
+/// until `stop`.
 pub fn echo(
     ifname: &str,
     trigger: (u32, bool),
     answer: u32,
     burst: usize,
     stop: &AtomicBool,
-) -> io::Result<u64> {
+) -> io::Result<()> {
     let sock = socketcan::CanFdSocket::open(ifname)?;
     sock.set_filters(&filters_for(&[trigger]))?;
     sock.set_read_timeout(Duration::from_millis(50))?;
-    let mut answered = 0;
     while !stop.load(Ordering::Relaxed) {
         let f = match sock.read_frame() {
             Ok(f) => f,
@@ -276,9 +275,8 @@ pub fn echo(
         for _ in 0..burst {
             sock.write_frame(&reply)?;
         }
-        answered += 1;
     }
-    Ok(answered)
+    Ok(())
 }
 
 /// Receive buffer of capture sockets: several seconds of a busy bus.
