@@ -337,20 +337,11 @@ impl Pipeline {
                         acc: (prev.acc + s.acc) * 0.5,
                     }
                 } else {
-                    ImuInput {
-                        gyro: prev.gyro,
-                        acc: prev.acc,
-                    }
+                    ImuInput::from(&prev)
                 };
                 filter.propagate(&u_prev, s.t - prev.t, z);
                 if !self.cfg.pure_integration {
-                    update_rows = filter.update(
-                        &ImuInput {
-                            gyro: s.gyro,
-                            acc: s.acc,
-                        },
-                        z,
-                    );
+                    update_rows = filter.update(&ImuInput::from(s), z);
                 }
             }
             _ => self.try_initialise(s, flags, still.as_ref()),
@@ -460,11 +451,7 @@ impl Pipeline {
                 let mut f = Iekf::new(x, p, self.cfg.filter);
                 let dt = s.t - t;
                 if dt > 0.0 && dt <= self.cfg.limits.max_gap_s {
-                    let u = ImuInput {
-                        gyro: s.gyro,
-                        acc: s.acc,
-                    };
-                    f.propagate(&u, dt, self.measured(flags));
+                    f.propagate(&ImuInput::from(s), dt, self.measured(flags));
                 }
                 self.filter = Some(f);
             }

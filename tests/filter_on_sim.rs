@@ -50,21 +50,8 @@ fn run(
     for n in 1..drive.truth.len() {
         let (prev, cur) = (&imu[n - 1], &imu[n]);
         let z = exact_flags(drive, n);
-        filter.propagate(
-            &ImuInput {
-                gyro: prev.gyro,
-                acc: prev.acc,
-            },
-            cur.t - prev.t,
-            z,
-        );
-        filter.update(
-            &ImuInput {
-                gyro: cur.gyro,
-                acc: cur.acc,
-            },
-            z,
-        );
+        filter.propagate(&ImuInput::from(prev), cur.t - prev.t, z);
+        filter.update(&ImuInput::from(cur), z);
         on_step(n, &filter);
     }
 }
@@ -97,17 +84,7 @@ fn perfect_imu_reproduces_the_truth_over_ten_minutes() {
 }
 
 fn nees(x: &NavState, truth: &NavState, p: &Cov) -> f64 {
-    let xi: Tangent9 = truth.chi.compose(&x.chi.inverse()).log();
-    let mut e = SVector::<f64, DIM>::zeros();
-    e.fixed_rows_mut::<9>(0).copy_from(&xi);
-    e.fixed_rows_mut::<3>(BG)
-        .copy_from(&(truth.gyro_bias - x.gyro_bias));
-    e.fixed_rows_mut::<3>(BA)
-        .copy_from(&(truth.acc_bias - x.acc_bias));
-    e.fixed_rows_mut::<3>(MOUNT)
-        .copy_from(&So3::log(&(x.mount.inverse() * truth.mount)));
-    e[LEVER] = truth.slip.lever - x.slip.lever;
-    e[COMPLIANCE] = truth.slip.compliance - x.slip.compliance;
+    let e = x.local(truth);
     let chol = p.cholesky().expect("P positive definite");
     e.dot(&chol.solve(&e))
 }
@@ -334,16 +311,7 @@ fn monte_carlo_slip_sigma_on_the_handling_drive_is_not_overconfident() {
                 up: window.iter().all(|s| s.flags.up),
                 ..exact_flags(&drive, n)
             };
-            let (g_prev, g_cur) = (
-                ImuInput {
-                    gyro: prev.gyro,
-                    acc: prev.acc,
-                },
-                ImuInput {
-                    gyro: cur.gyro,
-                    acc: cur.acc,
-                },
-            );
+            let (g_prev, g_cur) = (ImuInput::from(prev), ImuInput::from(cur));
             filter.propagate(&g_prev, cur.t - prev.t, z);
             filter.update(&g_cur, z);
             if let Some(k) = checkpoints.iter().position(|&c| c == n) {

@@ -237,6 +237,23 @@ impl Se23 {
         Se23::exp(xi).compose(self)
     }
 
+    /// Right minus `χ ⊖ χ̂ = log(χ̂⁻¹ χ)`, inverse of [`Se23::plus_right`]:
+    /// `χ̂.plus_right(&χ.minus_right(χ̂)) = χ`.
+    pub fn minus_right(&self, base: &Se23) -> Tangent9 {
+        base.between(self).log()
+    }
+
+    /// Left minus `log(χ χ̂⁻¹)`, inverse of [`Se23::plus_left`]: the right-invariant error ξ
+    /// of `χ = exp(ξ) χ̂` (Sec. IV-C), `χ̂.plus_left(&χ.minus_left(χ̂)) = χ`.
+    pub fn minus_left(&self, base: &Se23) -> Tangent9 {
+        self.compose(&base.inverse()).log()
+    }
+
+    /// `χ⁻¹ · other`: the motion from `self` to `other` in `self`'s frame.
+    pub fn between(&self, other: &Se23) -> Se23 {
+        self.inverse().compose(other)
+    }
+
     /// Adjoint `Ad_χ`, so that `χ exp(ξ) χ⁻¹ = exp(Ad_χ ξ)`:
     /// `[[R, 0, 0], [(v)_× R, R, 0], [(p)_× R, 0, R]]`.
     pub fn adjoint(&self) -> Matrix9 {
@@ -272,6 +289,28 @@ impl Se23 {
     /// Right Jacobian `J_r(ξ) = J_l(−ξ)`: `exp(ξ + δ) ≈ exp(ξ) exp(J_r(ξ) δ)`.
     pub fn right_jacobian(xi: &Tangent9) -> Matrix9 {
         Self::left_jacobian(&-xi)
+    }
+
+    /// Inverse of [`Se23::left_jacobian`], in closed form: the block lower-triangular
+    /// `[[J⁻¹, 0, 0], [−J⁻¹ Q_v J⁻¹, J⁻¹, 0], [−J⁻¹ Q_p J⁻¹, 0, J⁻¹]]` (|φ| < 2π).
+    pub fn left_jacobian_inv(xi: &Tangent9) -> Matrix9 {
+        let phi: Vector3<f64> = xi.fixed_rows::<3>(0).into();
+        let jl_inv = So3::left_jacobian_inv(&phi);
+        let mut j = Matrix9::zeros();
+        for k in 0..3 {
+            j.fixed_view_mut::<3, 3>(3 * k, 3 * k).copy_from(&jl_inv);
+        }
+        for k in [3, 6] {
+            let q = barfoot_q(&phi, &xi.fixed_rows::<3>(k).into());
+            j.fixed_view_mut::<3, 3>(k, 0)
+                .copy_from(&(-jl_inv * q * jl_inv));
+        }
+        j
+    }
+
+    /// Inverse of [`Se23::right_jacobian`]: `J_r⁻¹(ξ) = J_l⁻¹(−ξ)`.
+    pub fn right_jacobian_inv(xi: &Tangent9) -> Matrix9 {
+        Self::left_jacobian_inv(&-xi)
     }
 }
 
@@ -456,7 +495,46 @@ mod tests {
         );
     }
 
+    #[test]
+    fn se23_jacobian_inverses_invert_at_zero_small_and_large_angles() {
+        for a in [
+            [0.0; 9],
+            [1e-8, 0.0, -1e-8, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+            [0.3, -0.2, 0.5, 1.0, -2.0, 0.3, 4.0, 1.0, -3.0],
+            [0.0, 0.0, 3.0, 1.0, 0.0, -2.0, 0.0, 1.0, 5.0],
+        ] {
+            let xi = xi_of(a);
+            let i9 = Matrix9::identity();
+            assert_relative_eq!(
+                Se23::left_jacobian_inv(&xi) * Se23::left_jacobian(&xi),
+                i9,
+                epsilon = 1e-10
+            );
+            assert_relative_eq!(
+                Se23::right_jacobian(&xi) * Se23::right_jacobian_inv(&xi),
+                i9,
+                epsilon = 1e-10
+            );
+        }
+    }
+
     proptest! {
+        #[test]
+        fn se23_minus_inverts_plus(
+            a in proptest::array::uniform9(-3.0f64..3.0),
+            b in proptest::array::uniform9(-1.0f64..1.0),
+        ) {
+            let base = Se23::exp(&xi_of(a));
+            let xi = xi_of(b);
+            let left = base.plus_left(&xi).minus_left(&base);
+            let right = base.plus_right(&xi).minus_right(&base);
+            prop_assert!((left - xi).norm() < 1e-9, "{} vs {}", left, xi);
+            prop_assert!((right - xi).norm() < 1e-9, "{} vs {}", right, xi);
+            let x = Se23::exp(&xi_of(b));
+            let there = base.compose(&base.between(&x));
+            prop_assert!((there.to_matrix() - x.to_matrix()).norm() < 1e-9);
+        }
+
         #[test]
         fn se23_exp_log_round_trip(a in proptest::array::uniform9(-3.0f64..3.0)) {
             let mut xi = xi_of(a);

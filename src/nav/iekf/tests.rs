@@ -2,7 +2,9 @@
 //! and the block-structured covariance products against the dense reference.
 
 use super::*;
+use crate::nav::lie::Se23;
 use approx::assert_relative_eq;
+use nalgebra::SVector;
 
 fn state() -> NavState {
     NavState {
@@ -40,36 +42,6 @@ fn random_spd(seed: u64) -> Cov {
     l * l.transpose() + Cov::identity() * 1e-2
 }
 
-/// x = exp(ξ) x̂, b = b̂ + e_b, R_c = R̂_c exp(δφ_c), (d, k) + (e_d, e_k).
-fn retract(x: &NavState, e: &ErrVec) -> NavState {
-    NavState {
-        chi: x.chi.plus_left(&e.fixed_rows::<9>(0).into_owned()),
-        gyro_bias: x.gyro_bias + e.fixed_rows::<3>(BG),
-        acc_bias: x.acc_bias + e.fixed_rows::<3>(BA),
-        mount: x.mount * So3::exp(&e.fixed_rows::<3>(MOUNT).into_owned()),
-        slip: SlipModel {
-            lever: x.slip.lever + e[LEVER],
-            compliance: x.slip.compliance + e[COMPLIANCE],
-        },
-    }
-}
-
-/// e such that x = exp(ξ) x̂, b = b̂ + e_b, R_c = R̂_c exp(δφ_c).
-fn error(x: &NavState, xhat: &NavState) -> ErrVec {
-    let xi = x.chi.compose(&xhat.chi.inverse()).log();
-    let mut e = ErrVec::zeros();
-    e.fixed_rows_mut::<9>(0).copy_from(&xi);
-    e.fixed_rows_mut::<3>(BG)
-        .copy_from(&(x.gyro_bias - xhat.gyro_bias));
-    e.fixed_rows_mut::<3>(BA)
-        .copy_from(&(x.acc_bias - xhat.acc_bias));
-    e.fixed_rows_mut::<3>(MOUNT)
-        .copy_from(&So3::log(&(xhat.mount.inverse() * x.mount)));
-    e[LEVER] = x.slip.lever - xhat.slip.lever;
-    e[COMPLIANCE] = x.slip.compliance - xhat.slip.compliance;
-    e
-}
-
 fn all_flag_sets() -> Vec<MotionFlags> {
     (0..16).map(MotionFlags::from_bits).collect()
 }
@@ -88,14 +60,8 @@ fn f_matches_the_error_dynamics() {
         for i in 0..DIM {
             let mut de = ErrVec::zeros();
             de[i] = h;
-            let plus = error(
-                &propagate_state(&retract(&xhat, &de), &input(), dt, z),
-                &xhat_next,
-            );
-            let minus = error(
-                &propagate_state(&retract(&xhat, &-de), &input(), dt, z),
-                &xhat_next,
-            );
+            let plus = xhat_next.local(&propagate_state(&xhat.retract(&de), &input(), dt, z));
+            let minus = xhat_next.local(&propagate_state(&xhat.retract(&-de), &input(), dt, z));
             numeric.set_column(i, &((plus - minus) / (2.0 * h)));
         }
         let a_numeric = (numeric - Cov::identity()) / dt;
@@ -143,7 +109,7 @@ fn g_matches_the_noise_dynamics() {
                     _ => {}
                 }
                 x = next;
-                error(&x, &xhat_next)
+                xhat_next.local(&x)
             };
             numeric.set_column(i, &((respond(h) - respond(-h)) / (2.0 * h)));
         }
@@ -181,7 +147,7 @@ fn numeric_h<const M: usize>(
         de[i] = h;
         j.set_column(
             i,
-            &((f(&retract(xhat, &de)) - f(&retract(xhat, &-de))) / (2.0 * h)),
+            &((f(&xhat.retract(&de)) - f(&xhat.retract(&-de))) / (2.0 * h)),
         );
     }
     j
