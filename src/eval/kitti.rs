@@ -4,7 +4,7 @@
 //! the relative-pose error over each segment divided by the segment length, averaged over all
 //! segments, in %.
 
-use super::metrics::{bracket, TrajPoint};
+use super::traj::{bracket, TrajPoint};
 use crate::dataset::GtSample;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 

@@ -1,6 +1,8 @@
 use super::*;
 use crate::eval::kitti::{segment_errors, t_rel};
+use crate::eval::traj::bracket;
 use approx::assert_abs_diff_eq;
+use nalgebra::UnitQuaternion;
 use nalgebra::{Isometry3, Translation3};
 use proptest::prelude::*;
 

@@ -7,6 +7,8 @@ pub mod metrics;
 pub mod plot;
 pub mod slip;
 pub mod stops;
+pub mod traj;
 pub mod tum;
 
-pub use metrics::{aggregate, evaluate, Metrics, TrajPoint};
+pub use metrics::{aggregate, evaluate, Metrics};
+pub use traj::TrajPoint;

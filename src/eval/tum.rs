@@ -2,7 +2,7 @@
 //! format evo (`evo_ape tum gt.txt est.txt`) and most SLAM tools read, so our estimates can be
 //! checked with tools we did not write.
 
-use super::metrics::TrajPoint;
+use super::traj::TrajPoint;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use std::fmt::Write as _;
 use std::io::Write as _;

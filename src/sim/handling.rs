@@ -3,7 +3,8 @@
 //! whose slip comes from the brush tyre model ([`super::tyre`]). Random but fully determined by
 //! a seed; starts and ends stopped, with stops between the parts for the filter to settle.
 
-use super::scenario::{check_tyres, Scenario, ScenarioError, VehicleParams};
+use super::scenario::{check_tyres, Scenario};
+use super::segment::{ScenarioError, VehicleParams};
 use super::tyre::Tyres;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};

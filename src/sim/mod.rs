@@ -11,12 +11,12 @@
 //! a filter shows on simulated data is its own, not the discretisation's. Sensor errors are
 //! then added per sample with the paper's model ([`ImuErrors`]).
 
-mod builder;
 pub mod handling;
 mod imu_errors;
 mod profile;
 mod road;
 mod scenario;
+mod segment;
 pub mod training;
 pub mod tyre;
 mod urban;
@@ -27,11 +27,12 @@ mod tests;
 #[cfg(test)]
 mod tests_profiles;
 
-pub use builder::ScenarioBuilder;
 pub use handling::handling_drive;
 pub use imu_errors::{low_pass, ImuErrors};
 pub use road::Motion;
-pub use scenario::{Scenario, ScenarioError, Segment, VehicleParams};
+pub use scenario::Scenario;
+pub use scenario::ScenarioBuilder;
+pub use segment::{ScenarioError, Segment, VehicleParams};
 pub use tyre::Tyres;
 pub use urban::urban_drive;
 pub use vibration::{SpectraTable, VibrationSpec};

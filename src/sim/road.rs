@@ -3,27 +3,16 @@
 //! which the vehicle model turns into the true attitude and world velocity.
 
 use super::profile::{self, StopLaw};
-use super::scenario::{ScenarioError, Segment, VehicleParams};
+use super::segment::{turn_timing, ScenarioError, Segment, VehicleParams};
 use nalgebra::{Rotation3, Vector3};
 
 /// Deceleration at the moment the wheels stop, as a multiple of the mean deceleration
 /// s₀/T of a [`Segment::Accelerate`] to 0 (see [`StopLaw`]).
 const STOP_END_DECEL_RATIO: f64 = 1.0;
-/// Duration of the curvature ramps at turn entry and exit (a clothoid-like transition), s;
-/// shortened for very short turns.
-const TURN_RAMP_S: f64 = 1.5;
 /// Highest speed a scenario may ask for, m/s (250 km/h).
 const MAX_SPEED: f64 = 70.0;
 /// Largest drift slip a scenario may ask for, rad (20°).
 const MAX_DRIFT: f64 = 0.349;
-
-/// Turn duration and curvature-ramp duration: the arc at full curvature takes angle·R/s, each
-/// ramp adds half its length.
-pub(super) fn turn_timing(angle: f64, radius: f64, speed: f64) -> (f64, f64) {
-    let arc = angle.abs() * radius / speed;
-    let ramp = TURN_RAMP_S.min(arc);
-    (arc + ramp, ramp)
-}
 
 /// True attitude (body FLU → world ENU) and world velocity at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -8,135 +8,9 @@
 //! pitch under braking and the rocking after the wheels stop (z^VEL = 1 while z^ANG = 0,
 //! paper Fig. 2). The IMU sits on the pitch axis, so rocking does not move it: v = 0 exactly.
 
-use super::builder::ScenarioBuilder;
 use super::road::{self, Motion, Piece};
+use super::segment::{ScenarioError, Segment, VehicleParams};
 use super::tyre::Tyres;
-use serde::{Deserialize, Serialize};
-
-/// One stretch of a drive. Speeds in m/s, durations in s, angles in rad, lengths in m.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub enum Segment {
-    /// Wheels stopped for `duration`; the vehicle must be at rest. After a braking segment the
-    /// body rocks in pitch first (see [`VehicleParams::rock_freq_hz`]).
-    Stop { duration: f64 },
-    /// Straight ahead at the current speed (a stop if the speed is 0).
-    Cruise { duration: f64 },
-    /// Smooth speed change from the current speed to `to` (C2 ramp). `to = 0` brakes to a halt
-    /// with a finite final deceleration, which sets the suspension rocking.
-    Accelerate { to: f64, duration: f64 },
-    /// Turn by `angle` (positive = left, yaw increasing) on an arc of `radius` at the current
-    /// speed, with smooth curvature ramps at entry and exit.
-    Turn { angle: f64, radius: f64 },
-    /// A [`Segment::Turn`] in which the rear steps out and is caught: the body slip angle gains
-    /// `slip` (rad, signed as β: negative turning left is oversteer) on top of the tyres' own,
-    /// rising over the first third of the turn, held, and gone by its end. The path is the
-    /// turn's; the body yaws the more. A drift is not a steady state of the tyre model
-    /// ([`super::tyre`]), so its slip is prescribed; |slip| ≤ 20°.
-    Drift { angle: f64, radius: f64, slip: f64 },
-    /// Change the road grade (rise/run, 0.05 = 5 % uphill) to `grade` over `duration`; the new
-    /// grade then holds.
-    Slope { grade: f64, duration: f64 },
-    /// Cross a bump of `height` (m, negative for a pothole) and `length` along the road at the
-    /// current speed; lasts until the rear axle is over it.
-    Bump { height: f64, length: f64 },
-}
-
-impl Segment {
-    /// Duration of the segment when entered at `speed` (m/s) with `vehicle`.
-    pub fn duration(&self, speed: f64, vehicle: &VehicleParams) -> f64 {
-        match *self {
-            Segment::Stop { duration }
-            | Segment::Cruise { duration }
-            | Segment::Accelerate { duration, .. }
-            | Segment::Slope { duration, .. } => duration,
-            Segment::Turn { angle, radius } | Segment::Drift { angle, radius, .. } => {
-                road::turn_timing(angle, radius, speed).0
-            }
-            Segment::Bump { length, .. } => (length + vehicle.wheelbase) / speed,
-        }
-    }
-
-    /// Speed at the end of the segment when entered at `speed`.
-    pub fn end_speed(&self, speed: f64) -> f64 {
-        match *self {
-            Segment::Accelerate { to, .. } => to,
-            _ => speed,
-        }
-    }
-}
-
-/// Vehicle body and suspension constants (passenger car). Gains map the road accelerations to
-/// small body angles and to the slip of the velocity vector.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct VehicleParams {
-    /// Slip angle per lateral acceleration, rad/(m/s²), when `tyres` is `None`: β = −k·a_lat,
-    /// the velocity pointing slightly outside the heading in a turn. Default 0.2 °/(m/s²): 0.6° at 3 m/s², so
-    /// |v_lat| > 0.1 m/s (z^LAT = 0) only in brisk turns, speed × a_lat > 29 m²/s³ (e.g. 10 m/s
-    /// at 3 m/s²): fast bends and quick junction turns, not slow ones.
-    pub slip_gain: f64,
-    /// Body roll per lateral acceleration, rad/(m/s²), rolling outward. Default 0.4 °/(m/s²)
-    /// (4°/g, a soft passenger car).
-    pub roll_gain: f64,
-    /// Body pitch per longitudinal acceleration, rad/(m/s²): nose down when braking, up when
-    /// pulling away. Default 0.3 °/(m/s²) (3°/g), so a stop with 1.7 m/s² final deceleration
-    /// rocks with 0.5° amplitude. As the velocity stays along the road, this pitch also gives
-    /// a body-frame v_up of s·sin(θ): up to ~0.14 m/s (z^UP = 0) in the hardest urban stops.
-    pub pitch_gain: f64,
-    /// Axle distance, m: the rear wheels meet a bump wheelbase/speed after the front ones.
-    pub wheelbase: f64,
-    /// Pitch oscillation frequency after the wheels stop, Hz (body on its springs).
-    pub rock_freq_hz: f64,
-    /// Decay time constant of that oscillation, s: |ω| < 0.005 rad/s (z^ANG) after ~1.5 s.
-    pub rock_decay_s: f64,
-    /// The slip from a brush tyre model and the IMU's place ahead of the rear axle
-    /// ([`super::tyre`]) instead of `slip_gain`: for handling drives up to the friction limit.
-    #[serde(default)]
-    pub tyres: Option<Tyres>,
-}
-
-impl Default for VehicleParams {
-    fn default() -> Self {
-        let deg = std::f64::consts::PI / 180.0;
-        Self {
-            slip_gain: 0.2 * deg,
-            roll_gain: 0.4 * deg,
-            pitch_gain: 0.3 * deg,
-            wheelbase: 2.7,
-            rock_freq_hz: 1.5,
-            rock_decay_s: 0.6,
-            tyres: None,
-        }
-    }
-}
-
-/// Why a scenario was refused: which segment, what is wrong, what to do.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ScenarioError {
-    #[error("segment {index} ({segment:?}): {what} must be {expected}, got {value}")]
-    BadParameter {
-        index: usize,
-        segment: Segment,
-        what: &'static str,
-        expected: &'static str,
-        value: f64,
-    },
-    #[error("segment {index} ({segment:?}): the vehicle moves at {speed} m/s; brake to a stop first (Accelerate {{ to: 0.0, .. }})")]
-    NotStopped {
-        index: usize,
-        segment: Segment,
-        speed: f64,
-    },
-    #[error("segment {index} ({segment:?}): needs a moving vehicle but the speed is 0; accelerate first")]
-    NotMoving { index: usize, segment: Segment },
-    #[error("{what} must be {expected}, got {value}")]
-    BadValue {
-        what: &'static str,
-        expected: &'static str,
-        value: f64,
-    },
-    #[error("empty scenario: add at least one segment")]
-    Empty,
-}
 
 /// A checked drive, ready to sample: see [`Scenario::builder`].
 #[derive(Debug, Clone, PartialEq)]
@@ -250,5 +124,104 @@ pub(super) fn check_tyres(t: &Tyres) -> Result<(), ScenarioError> {
             value,
         }),
         None => Ok(()),
+    }
+}
+
+/// Builder for [`Scenario`]: chain segments, then [`ScenarioBuilder::build`].
+///
+/// ```
+/// use rinsw::sim::Scenario;
+/// let drive = Scenario::builder()
+///     .stop(3.0)
+///     .accelerate_to(12.0, 8.0)
+///     .turn(std::f64::consts::FRAC_PI_2, 40.0)
+///     .bump(0.03, 4.0)
+///     .brake_to_stop(9.0)
+///     .stop(5.0)
+///     .build()
+///     .expect("valid scenario");
+/// assert!(drive.duration() > 30.0);
+/// ```
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ScenarioBuilder {
+    vehicle: VehicleParams,
+    heading0: f64,
+    segments: Vec<Segment>,
+}
+
+impl ScenarioBuilder {
+    pub fn vehicle(mut self, vehicle: VehicleParams) -> Self {
+        self.vehicle = vehicle;
+        self
+    }
+
+    /// Initial heading, rad (0 = east, π/2 = north).
+    pub fn heading(mut self, heading: f64) -> Self {
+        self.heading0 = heading;
+        self
+    }
+
+    pub fn segment(mut self, segment: Segment) -> Self {
+        self.segments.push(segment);
+        self
+    }
+
+    pub fn stop(self, duration: f64) -> Self {
+        self.segment(Segment::Stop { duration })
+    }
+
+    pub fn cruise(self, duration: f64) -> Self {
+        self.segment(Segment::Cruise { duration })
+    }
+
+    pub fn accelerate_to(self, speed: f64, duration: f64) -> Self {
+        self.segment(Segment::Accelerate {
+            to: speed,
+            duration,
+        })
+    }
+
+    pub fn brake_to_stop(self, duration: f64) -> Self {
+        self.accelerate_to(0.0, duration)
+    }
+
+    /// Turn by `angle` rad (positive = left) on an arc of `radius` m.
+    pub fn turn(self, angle: f64, radius: f64) -> Self {
+        self.segment(Segment::Turn { angle, radius })
+    }
+
+    /// A turn like [`Self::turn`] in which the body slip angle gains `slip` rad on the way
+    /// (see [`Segment::Drift`]).
+    pub fn drift(self, angle: f64, radius: f64, slip: f64) -> Self {
+        self.segment(Segment::Drift {
+            angle,
+            radius,
+            slip,
+        })
+    }
+
+    pub fn slope(self, grade: f64, duration: f64) -> Self {
+        self.segment(Segment::Slope { grade, duration })
+    }
+
+    pub fn bump(self, height: f64, length: f64) -> Self {
+        self.segment(Segment::Bump { height, length })
+    }
+
+    /// Speed at the end of the segments so far, m/s.
+    pub fn speed(&self) -> f64 {
+        self.segments.iter().fold(0.0, |s, seg| seg.end_speed(s))
+    }
+
+    /// Duration of the segments so far, s (meaningful for segments that [`Self::build`] accepts).
+    pub fn duration(&self) -> f64 {
+        let (_, t) = self.segments.iter().fold((0.0, 0.0), |(s, t), seg| {
+            (seg.end_speed(s), t + seg.duration(s, &self.vehicle))
+        });
+        t
+    }
+
+    pub fn build(self) -> Result<Scenario, ScenarioError> {
+        Scenario::new(self.vehicle, self.heading0, self.segments)
     }
 }

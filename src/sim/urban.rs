@@ -2,7 +2,8 @@
 //! then blocks of "pull away, cruise, maybe a slope or a bump, maybe turn at a junction, brake
 //! to a stop at a light", the kind of drive the paper's KAIST sequences are made of.
 
-use super::scenario::{Scenario, ScenarioError, Segment};
+use super::scenario::Scenario;
+use super::segment::{ScenarioError, Segment};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use std::f64::consts::{FRAC_PI_2, PI};
