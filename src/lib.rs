@@ -23,4 +23,5 @@ pub mod eval;
 pub mod nav;
 pub mod pipeline;
 pub mod replay;
+pub mod report;
 pub mod sim;

@@ -149,7 +149,7 @@ pub struct NavOutput {
     pub status: Status,
     /// Valid when `status == Running`.
     pub state: NavState,
-    /// 1-σ of the 18 error-state components (ξ_R, ξ_v, ξ_p, e_bω, e_ba, δφ_c).
+    /// 1-σ of the error-state components (ξ_R, ξ_v, ξ_p, e_bω, e_ba, δφ_c, e_d, e_k).
     pub sigma: ErrVec,
     /// 1-σ of the vehicle's attitude about the world axes (east, north, up): the IMU's
     /// attitude error and the mounting's together.
