@@ -6,8 +6,8 @@ use rinsw::can::codec::{CodecConfig, ImuAssembler, ImuEncoder, NavEncoder, NavEn
 use rinsw::can::dbc::Database;
 use rinsw::can::{CanFrame, RINSW_DBC};
 use rinsw::daemon::gateway::Gateway;
+use rinsw::detector::spec::{DetectorKind, DetectorSpec};
 use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
-use rinsw::replay::{DetectorKind, DetectorSpec};
 use rinsw::sim::{simulate, urban_drive, ImuErrors};
 use std::hint::black_box;
 

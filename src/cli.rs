@@ -3,12 +3,13 @@
 use crate::dataset::{self, Sequence};
 use crate::detector::amvd::ClassicalConfig;
 use crate::detector::lstm::StreamWeights;
+use crate::detector::spec::{DetectorKind, DetectorSpec};
 use crate::detector::Thresholds;
 use crate::eval::slip::SlipScore;
 use crate::eval::{self, Metrics};
 use crate::nav::iekf::MOUNT;
 use crate::pipeline::{NavOutput, PipelineConfig, Status};
-use crate::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method, Run};
+use crate::replay::{self, InitChoice, Method, Run};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};

@@ -172,9 +172,13 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
     let model_path = a
         .model
         .clone()
-        .unwrap_or_else(crate::replay::default_model_path);
+        .unwrap_or_else(crate::detector::spec::default_model_path);
     let model = Model::load(&model_path)?;
-    let thresholds = a.thresholds.unwrap_or(model.net.cfg.thresholds);
+    let thresholds = crate::detector::spec::thresholds(
+        a.thresholds,
+        Some(model.net.cfg.thresholds),
+        crate::detector::Thresholds::default(),
+    );
     let subsample = model.net.cfg.subsample;
     let invariant = !model.net.cfg.inputs.is_raw();
     drop(model);

@@ -5,10 +5,9 @@
 
 use crate::dataset::labels::{ground_truth_labels, LabelConfig};
 use crate::dataset::{GtSample, Sequence};
-use crate::detector::amvd::{ClassicalConfig, ClassicalDetector};
-use crate::detector::lstm::{LstmDetector, Model, StreamWeights, DEFAULT_MODEL};
 use crate::detector::oracle::OracleDetector;
-use crate::detector::{Detector, NoDetector, Thresholds};
+use crate::detector::spec::{BuildError, DetectorKind, DetectorSpec};
+use crate::detector::{Detector, Thresholds};
 use crate::eval::TrajPoint;
 use crate::nav::imu::GRAVITY;
 use crate::nav::init::{given_state, velocity_increments, Alignment, Levelling};
@@ -19,89 +18,6 @@ use crate::pipeline::{
 };
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
-use std::path::PathBuf;
-
-/// Which detector feeds the filter.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DetectorKind {
-    /// No motion profiles: nothing is frozen, no pseudo-measurement.
-    None,
-    /// Ground-truth labels (paper Sec. V-B): the ceiling of a perfect detector.
-    Oracle,
-    /// The learned LSTM detector (`--model`, default: the shipped model).
-    Lstm,
-    /// The classical acceleration moving-variance detector on z^VEL (Skog et al. 2010).
-    Amvd,
-}
-
-/// The default detector model: [`DEFAULT_MODEL`] under the working directory if there is
-/// one, else the copy built into the binary (both are what `Model::load` reads for this path).
-pub fn default_model_path() -> PathBuf {
-    PathBuf::from(DEFAULT_MODEL)
-}
-
-/// A detector choice with what it needs.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DetectorSpec {
-    pub kind: DetectorKind,
-    /// Model file for `lstm`.
-    pub model: PathBuf,
-    /// Channels for `amvd`.
-    pub amvd: ClassicalConfig,
-    /// Overrides the thresholds (of the model for `lstm`, of the pipeline otherwise).
-    pub thresholds: Option<Thresholds>,
-    /// Storage of the `lstm` streaming weights.
-    pub weights: StreamWeights,
-}
-
-impl DetectorSpec {
-    pub fn new(kind: DetectorKind) -> Self {
-        Self {
-            kind,
-            model: default_model_path(),
-            amvd: ClassicalConfig::amvd(100, 1e-3),
-            thresholds: None,
-            weights: StreamWeights::F32,
-        }
-    }
-
-    /// Build the detector for one drive, and the thresholds the pipeline should use.
-    pub fn build(
-        &self,
-        seq: Option<&Sequence>,
-        default: Thresholds,
-    ) -> Result<(Box<dyn Detector>, Thresholds), ReplayError> {
-        let (det, thr): (Box<dyn Detector>, Thresholds) = match self.kind {
-            DetectorKind::None => (Box::new(NoDetector), default),
-            DetectorKind::Oracle => {
-                let Some(seq) = seq.filter(|s| !s.gt.is_empty()) else {
-                    let name = seq
-                        .map(|s| s.name.clone())
-                        .unwrap_or_else(|| "live input".into());
-                    return Err(ReplayError::NoTruthForOracle(name));
-                };
-                let labels = ground_truth_labels(seq, &LabelConfig::for_sequence(seq));
-                let times = seq.imu.iter().map(|s| s.t).collect();
-                (Box::new(OracleDetector::new(times, labels.flags)), default)
-            }
-            DetectorKind::Lstm => {
-                let model =
-                    Model::load(&self.model).map_err(|e| ReplayError::Model(e.to_string()))?;
-                let thr = model.net.cfg.thresholds;
-                let det = LstmDetector::with_weights(model, self.weights)
-                    .map_err(|e| ReplayError::Model(e.to_string()))?;
-                (Box::new(det), thr)
-            }
-            DetectorKind::Amvd => {
-                let det = ClassicalDetector::new(self.amvd)
-                    .map_err(|e| ReplayError::Model(e.to_string()))?;
-                (Box::new(det), default)
-            }
-        };
-        Ok((det, self.thresholds.unwrap_or(thr)))
-    }
-}
 
 /// How the filter starts (DESIGN.md: `--init stop|truth`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
@@ -145,8 +61,8 @@ pub enum ReplayError {
     NoTruthForOracle(String),
     #[error("{0}: no IMU samples")]
     Empty(String),
-    #[error("detector: {0}")]
-    Model(String),
+    #[error(transparent)]
+    Detector(#[from] BuildError),
 }
 
 /// The result of one run.
@@ -206,6 +122,16 @@ impl Run {
             })
             .collect()
     }
+}
+
+/// The oracle of a drive: its ground-truth labels (paper Sec. V-B) at its IMU samples.
+fn oracle(seq: &Sequence) -> Result<OracleDetector, ReplayError> {
+    if seq.gt.is_empty() {
+        return Err(ReplayError::NoTruthForOracle(seq.name.clone()));
+    }
+    let labels = ground_truth_labels(seq, &LabelConfig::for_sequence(seq));
+    let times = seq.imu.iter().map(|s| s.t).collect();
+    Ok(OracleDetector::new(times, labels.flags))
 }
 
 /// How long a truth start levels the IMU over, s: long enough to average the vibration out,
@@ -412,7 +338,11 @@ pub fn run(
         }),
         _ => InitMode::Stop(InitPose::Table(init_pose_table(&seq.gt))),
     };
-    let (det, thresholds) = detector.build(Some(seq), cfg.thresholds)?;
+    let oracle = match detector.kind {
+        DetectorKind::Oracle => Some(oracle(seq)?),
+        _ => None,
+    };
+    let (det, thresholds) = detector.build(oracle, cfg.thresholds)?;
     let run_cfg = PipelineConfig {
         pure_integration: method == Method::Imu,
         thresholds,

@@ -7,9 +7,10 @@ mod shared_data;
 
 use nalgebra::Vector3;
 use rinsw::dataset::{self, Sequence};
+use rinsw::detector::spec::{DetectorKind, DetectorSpec};
 use rinsw::detector::NoDetector;
 use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig, Status};
-use rinsw::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method};
+use rinsw::replay::{self, InitChoice, Method};
 use rinsw::sim::{self, ImuErrors, ImuModel, Scenario, VibrationSpec};
 
 /// Run the pipeline (no detector) and return the run.

@@ -11,8 +11,9 @@ mod shared_data;
 
 use nalgebra::Rotation3;
 use rinsw::dataset;
+use rinsw::detector::spec::{DetectorKind, DetectorSpec};
 use rinsw::pipeline::{PipelineConfig, Status};
-use rinsw::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method};
+use rinsw::replay::{self, InitChoice, Method};
 
 /// Tolerances of the issue: roll and pitch 0.5°, yaw 1°.
 const TOL_DEG: [f64; 3] = [0.5, 0.5, 1.0];

@@ -25,9 +25,9 @@ mod validate;
 use crate::can::codec::{CodecConfig, NavEncoderConfig};
 use crate::detector::amvd::ClassicalConfig;
 use crate::detector::lstm::StreamWeights;
+use crate::detector::spec::{DetectorKind, DetectorSpec};
 use crate::detector::Thresholds;
 use crate::pipeline::PipelineConfig;
-use crate::replay::{DetectorKind, DetectorSpec};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
@@ -114,7 +114,7 @@ pub struct DetectorSection {
     /// `lstm`, `amvd` or `none` (`oracle` needs ground truth: offline only).
     #[serde(with = "detector_kind")]
     pub kind: DetectorKind,
-    /// LSTM model file; unset: the shipped model (`replay::default_model_path`).
+    /// LSTM model file; unset: the shipped model (`detector::spec::default_model_path`).
     pub model: Option<PathBuf>,
     /// Overrides the decision thresholds (of the model for `lstm`, of `pipeline.thresholds`
     /// otherwise); unset: no override.
@@ -188,10 +188,10 @@ impl Default for LoggingConfig {
     }
 }
 
-/// `DetectorKind` is the replay command's enum (clap `ValueEnum`, serde `Serialize`); its
+/// `DetectorKind` is the command line's enum (clap `ValueEnum`, serde `Serialize`); its
 /// names are parsed here through clap so that both read the same words.
 mod detector_kind {
-    use crate::replay::DetectorKind;
+    use crate::detector::spec::DetectorKind;
     use clap::ValueEnum;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
 

@@ -3,8 +3,8 @@
 
 use super::Config;
 use crate::can::codec::{CodecConfig, TimeSource};
+use crate::detector::spec::DetectorKind;
 use crate::detector::Thresholds;
-use crate::replay::DetectorKind;
 
 /// Longest Linux interface name (IFNAMSIZ − 1).
 const IFNAME_MAX: usize = 15;

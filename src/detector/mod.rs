@@ -11,6 +11,7 @@ pub mod invariant;
 pub mod lstm;
 pub mod oracle;
 pub mod score;
+pub mod spec;
 pub mod train;
 
 use crate::nav::imu::{ImuSample, MotionFlags};
