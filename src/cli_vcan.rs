@@ -376,7 +376,11 @@ mod tests {
                 frames.push((t_in, *f));
             }
             let out = pipeline.step(&s).expect("valid");
-            let cycle = nav.encode(&out, pipeline.counters(), "none");
+            let cycle = nav.encode(
+                &out,
+                pipeline.counters(),
+                crate::detector::spec::DetectorKind::None,
+            );
             if k == 2 {
                 continue; // an output cycle lost on the bus
             }

@@ -13,6 +13,7 @@
 //! - dt > `max_gap_s`: the vehicle may have done anything meanwhile; the filter goes back to
 //!   initialising, keeping the last position and heading as the pose to restart from.
 
+use crate::detector::spec::DetectorKind;
 use crate::detector::{Detector, Scores, Thresholds};
 use crate::nav::iekf::{Cov, ErrVec, FilterConfig, Iekf, ImuInput, NavState};
 use crate::nav::imu::{ImuSample, MotionFlags};
@@ -293,8 +294,8 @@ impl Pipeline {
         &self.counters
     }
 
-    pub fn detector_name(&self) -> &str {
-        self.detector.name()
+    pub fn detector_kind(&self) -> DetectorKind {
+        self.detector.kind()
     }
 
     /// The filter, once initialised.
@@ -676,8 +677,8 @@ mod tests {
     struct StopBetween(f64, f64);
 
     impl Detector for StopBetween {
-        fn name(&self) -> &str {
-            "test"
+        fn kind(&self) -> DetectorKind {
+            DetectorKind::Oracle
         }
         fn step(&mut self, s: &ImuSample) -> Scores {
             let vel = s.t >= self.0 && s.t < self.1;
@@ -823,8 +824,8 @@ mod tests {
     }
 
     impl Detector for Recorder {
-        fn name(&self) -> &str {
-            "test"
+        fn kind(&self) -> DetectorKind {
+            DetectorKind::None
         }
         fn step(&mut self, _s: &ImuSample) -> Scores {
             Scores::default()

@@ -7,6 +7,7 @@ use rinsw::can::codec::{
     CodecConfig, ImuAssembler, ImuEncoder, NavDecoder, NavEncoder, NavEncoderConfig, Outcome,
 };
 use rinsw::can::dbc::Database;
+use rinsw::detector::spec::DetectorKind;
 use rinsw::detector::Scores;
 use rinsw::nav::iekf::{ErrVec, NavState};
 use rinsw::nav::imu::{ImuSample, MotionFlags};
@@ -64,7 +65,7 @@ fn codecs_do_not_allocate_per_frame() {
         assert_eq!(asm.push(&other, s.t), Outcome::Ignored);
         out.t = s.t;
         out.state.chi.p.x = k as f64;
-        for f in nav_enc.encode(&out, &counters, "lstm") {
+        for f in nav_enc.encode(&out, &counters, DetectorKind::Lstm) {
             let _ = nav_dec.push(&f);
             let _ = db.decode(&f, &mut decoded);
         }

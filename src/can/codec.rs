@@ -18,6 +18,7 @@
 
 use super::dbc::{Database, Raw, Saturation, SignalDef, ValueKind};
 use super::{id_hex, CanFrame, FdFlags, MAX_PAYLOAD};
+use crate::detector::spec::DetectorKind;
 use crate::nav::iekf::MOUNT;
 use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::pipeline::{Counters, NavOutput, Status};
@@ -932,16 +933,17 @@ pub const NAV_MESSAGES: [&str; NAV_FRAMES] = [
     "NavMounting",
 ];
 
-/// Detector names and their `Detector` codes (VAL_ table of NavStatus.Detector).
-pub const DETECTORS: [(&str, u8); 5] = [
-    ("none", 0),
-    ("oracle", 1),
-    ("lstm", 2),
-    ("amvd", 3),
-    ("classical", 4),
-];
-/// `Detector` code of a name not in [`DETECTORS`].
-pub const DETECTOR_OTHER: u8 = 15;
+/// A detector's NavStatus.Detector code (the DBC's VAL_ table; its 15 "Other" is left to
+/// other gateways).
+pub fn detector_code(kind: DetectorKind) -> u8 {
+    match kind {
+        DetectorKind::None => 0,
+        DetectorKind::Oracle => 1,
+        DetectorKind::Lstm => 2,
+        DetectorKind::Amvd => 3,
+        DetectorKind::Classical => 4,
+    }
+}
 
 #[derive(Debug, Clone)]
 struct S {
@@ -1122,7 +1124,7 @@ impl NavEncoder {
         &mut self,
         out: &NavOutput,
         counters: &Counters,
-        detector: &str,
+        detector: DetectorKind,
     ) -> [CanFrame; NAV_FRAMES] {
         let l = &self.l;
         let mut frames = [CanFrame {
@@ -1166,12 +1168,7 @@ impl NavEncoder {
         };
         let _ = nt.encode_raw(&mut frames[0].data, Raw::Unsigned(ticks));
         put(&mut frames, &l.init_state, running as u8 as f64);
-        let det = DETECTORS
-            .iter()
-            .find(|(n, _)| *n == detector)
-            .map(|(_, c)| *c)
-            .unwrap_or(DETECTOR_OTHER);
-        put(&mut frames, &l.detector, det as f64);
+        put(&mut frames, &l.detector, detector_code(detector) as f64);
         put(&mut frames, &l.update_rows, out.update_rows as f64);
         put(&mut frames, &l.reinit, counters.reinitialisations as f64);
 
@@ -1291,7 +1288,7 @@ pub struct NavRecord {
     /// InitState = Running.
     pub running: bool,
     pub gap: bool,
-    /// NavStatus.Detector code (see [`DETECTORS`]).
+    /// NavStatus.Detector code (see [`detector_code`]).
     pub detector: u8,
     pub update_rows: u8,
     pub reinitialisations: u8,

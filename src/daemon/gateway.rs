@@ -84,8 +84,8 @@ impl Gateway {
                     .is_multiple_of(self.every_n);
                 if send {
                     self.counters.outputs += 1;
-                    let name = self.pipeline.detector_name();
-                    self.frames = self.encoder.encode(&output, self.pipeline.counters(), name);
+                    let kind = self.pipeline.detector_kind();
+                    self.frames = self.encoder.encode(&output, self.pipeline.counters(), kind);
                 }
                 Step::Sample { send }
             }

@@ -38,6 +38,7 @@
 //! drops up to 1.7 s, and a window across such a gap would mix two unrelated motions.
 
 use super::score::{Confusion, Profile, Truth};
+use super::spec::DetectorKind;
 use super::{Detector, Scores};
 use crate::dataset::Sequence;
 use crate::nav::imu::ImuSample;
@@ -425,7 +426,7 @@ pub struct ClassicalDetector {
     config: ClassicalConfig,
     channels: [Option<Channel>; 4],
     last_t: Option<f64>,
-    name: &'static str,
+    kind: DetectorKind,
 }
 
 impl ClassicalDetector {
@@ -449,7 +450,11 @@ impl ClassicalDetector {
             config,
             channels: Profile::ALL.map(|p| config.channel(p).map(Channel::new)),
             last_t: None,
-            name: if only_amvd { "amvd" } else { "classical" },
+            kind: if only_amvd {
+                DetectorKind::Amvd
+            } else {
+                DetectorKind::Classical
+            },
         })
     }
 
@@ -471,8 +476,8 @@ impl ClassicalDetector {
 }
 
 impl Detector for ClassicalDetector {
-    fn name(&self) -> &str {
-        self.name
+    fn kind(&self) -> DetectorKind {
+        self.kind
     }
 
     fn step(&mut self, s: &ImuSample) -> Scores {
@@ -859,7 +864,7 @@ mod tests {
         let (imu, _) = stop_and_go(1);
         let w = 50;
         let mut amvd = detector(ClassicalConfig::amvd(w, 1e-3));
-        assert_eq!(amvd.name(), "amvd");
+        assert_eq!(amvd.kind(), DetectorKind::Amvd);
         let flags = predict(&mut amvd, &imu, &Thresholds::default());
         let detected = |i: usize| flags[i].vel;
         let (stop, go) = (1000, 2000); // first standing sample, first driving one again
@@ -912,7 +917,7 @@ mod tests {
                 },
             );
         let mut det = detector(config);
-        assert_eq!(det.name(), "classical");
+        assert_eq!(det.kind(), DetectorKind::Classical);
         let batch: Vec<Vec<f64>> = Profile::ALL
             .iter()
             .map(|&p| match config.channel(p) {

@@ -18,6 +18,7 @@ use super::features::{
     feature_count, Features, FrontEnd, InputKind, Normalisation, MAX_SPREAD_BLOCKS,
 };
 use super::invariant::INVARIANT_FEATURES;
+use super::spec::DetectorKind;
 use super::{Detector, Scores, Thresholds};
 use crate::nav::imu::ImuSample;
 use crate::nav::still::RestSignature;
@@ -451,8 +452,8 @@ pub fn sigmoid(x: f32) -> f32 {
 }
 
 impl Detector for LstmDetector {
-    fn name(&self) -> &str {
-        "lstm"
+    fn kind(&self) -> DetectorKind {
+        DetectorKind::Lstm
     }
 
     fn step(&mut self, s: &ImuSample) -> Scores {

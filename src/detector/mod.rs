@@ -17,6 +17,7 @@ pub mod train;
 use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::nav::still::RestSignature;
 use serde::{Deserialize, Serialize};
+use spec::DetectorKind;
 
 /// Scores (probabilities) of the four profiles: vel, ang, lat, up.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -64,8 +65,8 @@ impl Thresholds {
 
 /// A streaming motion-profile detector.
 pub trait Detector: Send {
-    /// Short name for tables and logs (`oracle`, `none`, `lstm`, ...).
-    fn name(&self) -> &str;
+    /// Which detector this is (the NavStatus.Detector code on the bus).
+    fn kind(&self) -> DetectorKind;
     /// Scores for this sample; called once per accepted sample, in time order.
     fn step(&mut self, s: &ImuSample) -> Scores;
     /// Forget the carried state (a new drive, a long gap). The at-rest reference, a
@@ -82,8 +83,8 @@ pub trait Detector: Send {
 pub struct NoDetector;
 
 impl Detector for NoDetector {
-    fn name(&self) -> &str {
-        "none"
+    fn kind(&self) -> DetectorKind {
+        DetectorKind::None
     }
     fn step(&mut self, _s: &ImuSample) -> Scores {
         Scores::default()

@@ -1,6 +1,7 @@
 //! The oracle detector: ground-truth labels z_n (paper Sec. V-B) replayed by time stamp.
 //! It shows what the filter reaches with a perfect detector.
 
+use super::spec::DetectorKind;
 use super::{Detector, Scores};
 use crate::nav::imu::{ImuSample, MotionFlags};
 
@@ -39,8 +40,8 @@ impl OracleDetector {
 }
 
 impl Detector for OracleDetector {
-    fn name(&self) -> &str {
-        "oracle"
+    fn kind(&self) -> DetectorKind {
+        DetectorKind::Oracle
     }
     fn step(&mut self, s: &ImuSample) -> Scores {
         Scores::from_flags(self.label_at(s.t))

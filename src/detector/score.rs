@@ -640,8 +640,8 @@ mod tests {
     struct Fixed(Vec<f32>, usize);
 
     impl Detector for Fixed {
-        fn name(&self) -> &str {
-            "fixed"
+        fn kind(&self) -> crate::detector::spec::DetectorKind {
+            crate::detector::spec::DetectorKind::Oracle
         }
         fn step(&mut self, _s: &ImuSample) -> Scores {
             let v = self.0[self.1 % self.0.len()];

@@ -21,6 +21,11 @@ pub enum DetectorKind {
     Lstm,
     /// The classical acceleration moving-variance detector on z^VEL (Skog et al. 2010).
     Amvd,
+    /// A classical detector with channels beyond AMVD's z^VEL (`detector::amvd`'s
+    /// `ClassicalConfig`, e.g. the tuned baselines of `detector-eval`): built from code, not
+    /// a choice of the command line or the configuration.
+    #[value(skip)]
+    Classical,
 }
 
 /// The default detector model: [`DEFAULT_MODEL`] under the working directory if there is
@@ -104,7 +109,7 @@ impl DetectorSpec {
                     .map_err(|e| BuildError::Model(e.to_string()))?;
                 (Box::new(det), Some(thr))
             }
-            DetectorKind::Amvd => {
+            DetectorKind::Amvd | DetectorKind::Classical => {
                 let det = ClassicalDetector::new(self.amvd)
                     .map_err(|e| BuildError::Model(e.to_string()))?;
                 (Box::new(det), None)

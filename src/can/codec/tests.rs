@@ -540,7 +540,7 @@ fn counters() -> Counters {
     }
 }
 
-fn encode_decode(out: &NavOutput, det: &str) -> (NavRecord, [CanFrame; NAV_FRAMES]) {
+fn encode_decode(out: &NavOutput, det: DetectorKind) -> (NavRecord, [CanFrame; NAV_FRAMES]) {
     let db = db();
     let mut enc = NavEncoder::new(&db, NavEncoderConfig::default()).expect("encoder");
     let mut dec = NavDecoder::new(&db).expect("decoder");
@@ -557,7 +557,7 @@ fn encode_decode(out: &NavOutput, det: &str) -> (NavRecord, [CanFrame; NAV_FRAME
 #[test]
 fn nav_output_round_trips_within_quantisation() {
     let out = nav_output(Status::Running);
-    let (r, frames) = encode_decode(&out, "lstm");
+    let (r, frames) = encode_decode(&out, DetectorKind::Lstm);
     assert_eq!(
         frames.map(|f| f.id),
         [0x600, 0x601, 0x602, 0x603, 0x604, 0x605, 0x606, 0x607, 0x608, 0x609, 0x60A]
@@ -615,7 +615,7 @@ fn attitude_follows_the_oxts_convention() {
     for (yaw_deg, heading) in [(0.0, 90.0), (90.0, 0.0), (180.0, 270.0), (-90.0, 180.0)] {
         out.state.chi.rot = Rotation3::from_euler_angles(0.0, 0.0, f64::to_radians(yaw_deg));
         out.state.mount = Rotation3::identity();
-        let (r, _) = encode_decode(&out, "lstm");
+        let (r, _) = encode_decode(&out, DetectorKind::Lstm);
         assert!(
             (r.heading_deg - heading).abs() < 0.006,
             "yaw {yaw_deg}: heading {}",
@@ -625,7 +625,7 @@ fn attitude_follows_the_oxts_convention() {
     // Nose up in FLU is a negative rotation about y (left).
     out.state.chi.rot = Rotation3::from_euler_angles(0.1, -0.2, 0.0);
     out.state.mount = Rotation3::identity();
-    let (r, _) = encode_decode(&out, "lstm");
+    let (r, _) = encode_decode(&out, DetectorKind::Lstm);
     assert!((r.pitch_deg - 0.2f64.to_degrees()).abs() < 0.006);
     assert!(
         (r.roll_deg - 0.1f64.to_degrees()).abs() < 0.006,
@@ -637,9 +637,9 @@ fn attitude_follows_the_oxts_convention() {
 fn initialising_sends_not_available_markers() {
     let mut out = nav_output(Status::Initialising);
     out.sigma = ErrVec::from_element(f64::INFINITY);
-    let (r, frames) = encode_decode(&out, "something-new");
+    let (r, frames) = encode_decode(&out, DetectorKind::Classical);
     assert!(!r.running);
-    assert_eq!(r.detector, DETECTOR_OTHER);
+    assert_eq!(r.detector, 4);
     assert!(r.position.iter().all(|x| x.is_nan()));
     assert!(r.velocity.iter().all(|x| x.is_nan()));
     assert!(r.heading_deg.is_nan() && r.slip_deg.is_none());
@@ -656,7 +656,7 @@ fn values_saturate_and_nan_becomes_the_marker() {
     out.state.mount = Rotation3::identity();
     out.state.chi.v = Vector3::new(1000.0, 0.3, 0.0);
     out.scores = Scores([f32::NAN, 0.0, 2.0, -1.0]);
-    let (r, _) = encode_decode(&out, "oracle");
+    let (r, _) = encode_decode(&out, DetectorKind::Oracle);
     assert!(
         (r.position.x - 2147483.647).abs() < 1e-6,
         "{}",
@@ -671,7 +671,7 @@ fn values_saturate_and_nan_becomes_the_marker() {
     assert!(r.scores.iter().all(|s| s.is_nan()), "ScoresValid = 0");
     // Slow: slip not valid.
     out.state.chi.v = Vector3::new(0.5, 0.3, 0.0);
-    let (r, _) = encode_decode(&out, "oracle");
+    let (r, _) = encode_decode(&out, DetectorKind::Oracle);
     assert_eq!(r.slip_deg, None);
 }
 
@@ -687,24 +687,24 @@ fn the_consumer_detects_corrupt_stale_and_lost_frames() {
             dec.push(f);
         }
     };
-    let first = enc.encode(&out, &c, "lstm");
+    let first = enc.encode(&out, &c, DetectorKind::Lstm);
     push_all(&mut dec, &first);
     // The same cycle again: stale.
     push_all(&mut dec, &first);
     assert_eq!(dec.counters().stale, NAV_FRAMES as u64);
     // A flipped bit: CRC error, the cycle does not complete.
-    let mut second = enc.encode(&out, &c, "lstm");
+    let mut second = enc.encode(&out, &c, DetectorKind::Lstm);
     second[4].data[3] ^= 0x10;
     push_all(&mut dec, &second);
     assert_eq!(dec.counters().crc_errors, 1);
     // A frame copied to another ID fails too (the ID is in the CRC).
-    let mut third = enc.encode(&out, &c, "lstm");
+    let mut third = enc.encode(&out, &c, DetectorKind::Lstm);
     third[5].id = third[6].id;
     push_all(&mut dec, &third[..6]);
     assert_eq!(dec.counters().crc_errors, 2);
     // Skip one cycle entirely, then the alive counter jumps by 2.
-    let _lost = enc.encode(&out, &c, "lstm");
-    push_all(&mut dec, &enc.encode(&out, &c, "lstm"));
+    let _lost = enc.encode(&out, &c, DetectorKind::Lstm);
+    push_all(&mut dec, &enc.encode(&out, &c, DetectorKind::Lstm));
     assert!(
         dec.counters().lost >= NAV_FRAMES as u64,
         "{:?}",
@@ -714,7 +714,7 @@ fn the_consumer_detects_corrupt_stale_and_lost_frames() {
     assert_eq!(dec.counters().incomplete, 2);
     // Alive counters wrap at 16.
     for _ in 0..40 {
-        push_all(&mut dec, &enc.encode(&out, &c, "lstm"));
+        push_all(&mut dec, &enc.encode(&out, &c, DetectorKind::Lstm));
     }
     assert_eq!(dec.counters().records, 42);
 }
@@ -750,7 +750,7 @@ proptest! {
         out.state.chi.v = Vector3::from(v);
         out.state.chi.rot = Rotation3::from_euler_angles(rpy.0, rpy.1, rpy.2);
         out.state.mount = Rotation3::identity();
-        let (r, _) = encode_decode(&out, "amvd");
+        let (r, _) = encode_decode(&out, DetectorKind::Amvd);
         prop_assert!((r.position - out.state.chi.p).amax() <= 0.0005 + 1e-6);
         prop_assert!((r.velocity - out.state.vehicle_velocity()).amax() <= 0.005 + 1e-9);
         let back = Rotation3::from_euler_angles(
