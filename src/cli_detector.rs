@@ -4,11 +4,12 @@
 
 use crate::dataset::labels::LabelConfig;
 use crate::dataset::{self, Sequence};
-use crate::detector::amvd::{default_gammas, grid_search, DEFAULT_WINDOWS};
+use crate::detector::grid::{default_gammas, grid_search, DEFAULT_WINDOWS};
 use crate::detector::lstm::{LstmDetector, Model};
 use crate::detector::score::{
-    best_precision, fixed3, format_table, sweep_thresholds, Confusion, DetectorRow, Profile, Truth,
+    best_precision, fixed3, format_table, sweep_thresholds, Confusion, DetectorRow, Truth,
 };
+use crate::detector::Profile;
 use anyhow::{Context, Result};
 use clap::Args;
 use serde::Serialize;

@@ -15,12 +15,13 @@
 use crate::cli_train::{fit_and_save, SimData};
 use crate::dataset::labels::LabelConfig;
 use crate::dataset::{self, Sequence};
-use crate::detector::amvd::{
-    best_f1, default_gammas, grid_search, grid_table_in, Alignment, Statistic, WindowUnit,
-    DEFAULT_WINDOWS,
+use crate::detector::amvd::{Alignment, Statistic};
+use crate::detector::grid::{
+    best_f1, default_gammas, grid_search, grid_table_in, WindowUnit, DEFAULT_WINDOWS,
 };
-use crate::detector::score::{best_precision, fixed3, Confusion, Profile, Truth};
+use crate::detector::score::{best_precision, fixed3, Confusion, Truth};
 use crate::detector::train::TrainConfig;
+use crate::detector::Profile;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use serde::Serialize;

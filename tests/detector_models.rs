@@ -7,7 +7,8 @@ mod shared_data;
 
 use rinsw::dataset::{self, labels::LabelConfig};
 use rinsw::detector::lstm::{LstmDetector, Model, StreamWeights};
-use rinsw::detector::score::{Confusion, Profile, Truth};
+use rinsw::detector::score::{Confusion, Truth};
+use rinsw::detector::Profile;
 use rinsw::detector::{Detector, Thresholds};
 use std::path::{Path, PathBuf};
 

@@ -7,6 +7,7 @@
 
 pub mod amvd;
 pub mod features;
+pub mod grid;
 pub mod invariant;
 pub mod lstm;
 pub mod oracle;
@@ -18,6 +19,74 @@ use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::nav::still::RestSignature;
 use serde::{Deserialize, Serialize};
 use spec::DetectorKind;
+use std::fmt;
+
+/// One of the four motion profiles z_n (paper eq:z).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Profile {
+    Vel,
+    Ang,
+    Lat,
+    Up,
+}
+
+impl Profile {
+    /// In the order of [`MotionFlags`] and of `Scores`.
+    pub const ALL: [Profile; 4] = [Profile::Vel, Profile::Ang, Profile::Lat, Profile::Up];
+
+    /// Index into `Scores.0` and the detector's channel arrays.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Long name for tables: "zero velocity", ...
+    pub fn name(self) -> &'static str {
+        match self {
+            Profile::Vel => "zero velocity",
+            Profile::Ang => "zero angular velocity",
+            Profile::Lat => "zero lateral velocity",
+            Profile::Up => "zero vertical velocity",
+        }
+    }
+
+    /// Short name for logs, JSON and the command line: "vel", "ang", "lat", "up".
+    pub fn short(self) -> &'static str {
+        match self {
+            Profile::Vel => "vel",
+            Profile::Ang => "ang",
+            Profile::Lat => "lat",
+            Profile::Up => "up",
+        }
+    }
+
+    /// This profile's flag in `z`.
+    pub fn get(self, z: MotionFlags) -> bool {
+        match self {
+            Profile::Vel => z.vel,
+            Profile::Ang => z.ang,
+            Profile::Lat => z.lat,
+            Profile::Up => z.up,
+        }
+    }
+}
+
+impl fmt::Display for Profile {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.short())
+    }
+}
+
+impl std::str::FromStr for Profile {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Profile::ALL
+            .into_iter()
+            .find(|p| p.short() == s)
+            .ok_or_else(|| format!("unknown motion profile '{s}' (expected vel, ang, lat or up)"))
+    }
+}
 
 /// Scores (probabilities) of the four profiles: vel, ang, lat, up.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
