@@ -131,7 +131,7 @@ pub fn features_cmd(a: FeaturesArgs) -> Result<()> {
     let cfg = LabelConfig::for_sequence(&seq);
     let labels = crate::dataset::labels::ground_truth_labels(&seq, &cfg);
     let covered = crate::dataset::labels::labelled(&seq, &cfg);
-    let refs = crate::detector::train::reference_schedule(&seq.imu);
+    let refs = crate::detector::train::data::reference_schedule(&seq.imu);
     let mut fe = FrontEnd::new(InputKind::Invariant, 10, 0);
     let (feats, ends) = run_front_end(&mut fe, &seq.imu, &refs);
     let mut out = String::from("t,z_vel");
@@ -359,7 +359,7 @@ pub fn evaluate_model(
         let pred: Vec<_> = scores.iter().map(|x| thresholds.flags(x)).collect();
         let block = if invariant {
             // 0.1 s blocks at this drive's rate.
-            (0.1 * crate::detector::train::sample_rate(&s.imu))
+            (0.1 * crate::detector::train::data::sample_rate(&s.imu))
                 .round()
                 .max(1.0) as usize
         } else {

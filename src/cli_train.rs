@@ -3,7 +3,8 @@
 use crate::dataset::{self, Sequence};
 use crate::detector::features::InputKind;
 use crate::detector::lstm::Arch;
-use crate::detector::train::{train, TrainConfig, TrainSeq};
+use crate::detector::train::data::TrainSeq;
+use crate::detector::train::{train, TrainConfig};
 use crate::detector::Thresholds;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -232,7 +233,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
     };
     let d = cfg.augment;
     let cfg = TrainConfig {
-        augment: crate::detector::train::Augment {
+        augment: crate::detector::train::augment::Augment {
             gyro_noise: d.gyro_noise * a.augment,
             acc_noise: d.acc_noise * a.augment,
             gyro_bias: d.gyro_bias * a.augment,

@@ -275,7 +275,7 @@ impl Pipeline {
     /// still windows pass the static test through its coloured-noise branch, and their
     /// spreads do not mean what the detector was trained on (the detector then runs without a
     /// reference, as on a drive that never stops). It is not refreshed at later stops: the detector is trained with exactly
-    /// this rule (`detector::train::reference_schedule`), and a refresh that followed the
+    /// this rule (`detector::train::data::reference_schedule`), and a refresh that followed the
     /// detector's own flags would feed its decisions back into its inputs.
     pub fn reference(&self) -> Option<&RestSignature> {
         self.reference.as_ref()
