@@ -35,7 +35,7 @@ pub struct LoioArgs {
     /// The IMUs to leave out, one model each.
     #[arg(long, value_delimiter = ',', default_value = "wid,vn100,kitti")]
     pub hold_out: Vec<String>,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = TrainConfig::default().seed)]
     pub seed: u64,
     /// Where the models, table.md and report.json go.
     #[arg(long, default_value = "out/loio")]
@@ -46,11 +46,11 @@ pub struct LoioArgs {
     #[arg(long, default_value_t = 40)]
     pub max_epochs: usize,
     /// Time budget per model, minutes.
-    #[arg(long, default_value_t = 25.0)]
+    #[arg(long, default_value_t = TrainConfig::default().max_minutes)]
     pub minutes: f64,
     /// Extra z_vel loss weight within 2 s of a stop's start or end, where a car creeps
     /// (1 = none, the shipped recipe).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = TrainConfig::default().boundary_weight)]
     pub boundary_weight: f32,
     /// Score the models already in --out instead of training them.
     #[arg(long)]
@@ -68,12 +68,12 @@ const SOURCES: [(&str, Option<&str>); 4] = [
 /// Left out of every training set: its body-frame velocity is ~23° off (models/README.md).
 const EXCLUDED: [&str; 1] = ["2011_09_26_drive_0093"];
 
-/// The training configuration of the shipped models and of this protocol.
+/// The training configuration of the shipped models ([`TrainConfig::default`]) with this
+/// protocol's seed, epochs and time budget.
 pub fn training_config(seed: u64, max_epochs: usize, minutes: f64) -> TrainConfig {
     TrainConfig {
         seed,
         max_epochs,
-        min_epochs: 8,
         max_minutes: minutes,
         ..TrainConfig::default()
     }

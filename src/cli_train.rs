@@ -22,14 +22,14 @@ pub struct TrainArgs {
     /// Output model file (safetensors).
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = TrainConfig::default().seed)]
     pub seed: u64,
-    #[arg(long, value_enum, default_value_t = Arch::Shared)]
+    #[arg(long, value_enum, default_value_t = TrainConfig::default().arch)]
     pub arch: Arch,
     /// The network's inputs: `invariant` (ratios and physical quantities that hold across
     /// IMUs, src/detector/invariant.rs) or `raw` (the six channels' block statistics: one
     /// IMU's numbers, the models before 2026-12-15).
-    #[arg(long, default_value = "invariant")]
+    #[arg(long, default_value_t = TrainConfig::default().inputs)]
     pub inputs: InputKind,
     /// Invariant inputs: half the windows see up to this many seconds before them (the at-rest
     /// reference of an earlier stop, as after a warm start).
@@ -57,33 +57,34 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 10.0)]
     pub sim_mount_deg: f64,
     /// LSTM hidden size (paper: 250).
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = TrainConfig::default().hidden)]
     pub hidden: usize,
     /// IMU samples per recurrent step.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = TrainConfig::default().subsample)]
     pub subsample: usize,
     /// Also feed the network the spread of each channel over the last N blocks (N ×
     /// --subsample samples, 5 = 0.5 s at 100 Hz; 0 = the 0.1 s block features only, as
     /// models trained before this option). See models/README.md for what it measured.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = TrainConfig::default().spread_blocks)]
     pub spread_blocks: usize,
     /// Training window length, s (paper: 120).
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = TrainConfig::default().window_s)]
     pub window: f64,
     /// Shortest random training window, s: random windows start anywhere that leaves this
     /// much of the drive (and are cut at its end). 0: they fit whole in the drive, so in a
     /// drive shorter than --window they always start at its first sample.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = TrainConfig::default().min_window_s)]
     pub min_window: f64,
-    #[arg(long, default_value_t = 60)]
+    #[arg(long, default_value_t = TrainConfig::default().max_epochs)]
     pub max_epochs: usize,
     /// The validation loss counts from this epoch on (best weights, learning-rate halving,
     /// early stopping): a validation set with a handful of stops has lucky early epochs
-    /// (models/README.md). 1 counts every epoch, as before this option existed. Default 10;
-    /// 1 with --init-from (a fine-tuning starts from trained weights and has 4 minutes).
+    /// (models/README.md). 1 counts every epoch, as before this option existed. Default 8
+    /// (the shipped model's); 1 with --init-from (a fine-tuning starts from trained weights
+    /// and has 4 minutes).
     #[arg(long)]
     pub min_epochs: Option<usize>,
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, default_value_t = TrainConfig::default().batches_per_epoch)]
     pub batches_per_epoch: usize,
     /// Choose the z_vel / z_ang thresholds on the validation drives for this precision at a
     /// validation recall of at least 0.5; where none reaches it, and with 0, the thresholds
@@ -106,12 +107,12 @@ pub struct TrainArgs {
     #[arg(long)]
     pub init_from: Option<PathBuf>,
     /// Loss weight per profile: vel,ang,lat,up.
-    #[arg(long, value_delimiter = ',', default_values_t = [1.0f32, 1.0, 1.0, 1.0])]
+    #[arg(long, value_delimiter = ',', default_values_t = TrainConfig::default().profile_weight)]
     pub profile_weight: Vec<f32>,
     /// Extra z_vel loss weight within --boundary-s of a stop's start or end.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = TrainConfig::default().boundary_weight)]
     pub boundary_weight: f32,
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = TrainConfig::default().boundary_s)]
     pub boundary_s: f64,
     /// Largest mounting rotation of the augmentation, degrees (default: 3 × --augment).
     #[arg(long)]
@@ -125,11 +126,11 @@ pub struct TrainArgs {
     pub reverse: bool,
     /// Vibration-gain augmentation: bound v of ln g, the within-block spread scaled by g
     /// (0 = off; 0.7 ≈ a factor 2 either way).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = TrainConfig::default().augment.vibration)]
     pub vibration: f64,
     /// Share of the training windows low-passed at 5–30 Hz, as an IMU that filters its
     /// output (augmentation; 0 = off).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = TrainConfig::default().augment.low_pass)]
     pub low_pass: f64,
 }
 
@@ -208,6 +209,12 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         spectra: a.sim_spectra.clone(),
         mount_deg: a.sim_mount_deg,
     };
+    let base = if a.init_from.is_some() {
+        TrainConfig::fine_tuning()
+    } else {
+        TrainConfig::default()
+    };
+    let d = base.augment;
     let cfg = TrainConfig {
         seed: a.seed,
         inputs: a.inputs,
@@ -219,20 +226,12 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         window_s: a.window,
         min_window_s: a.min_window,
         max_epochs: a.max_epochs,
-        min_epochs: a
-            .min_epochs
-            .unwrap_or(if a.init_from.is_some() { 1 } else { 10 }),
+        min_epochs: a.min_epochs.unwrap_or(base.min_epochs),
         batches_per_epoch: a.batches_per_epoch,
-        max_minutes: a
-            .minutes
-            .unwrap_or(if a.init_from.is_some() { 4.0 } else { 25.0 }),
+        max_minutes: a.minutes.unwrap_or(base.max_minutes),
         profile_weight,
         boundary_weight: a.boundary_weight,
         boundary_s: a.boundary_s,
-        ..TrainConfig::default()
-    };
-    let d = cfg.augment;
-    let cfg = TrainConfig {
         augment: crate::detector::train::augment::Augment {
             gyro_noise: d.gyro_noise * a.augment,
             acc_noise: d.acc_noise * a.augment,
@@ -244,7 +243,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
             vibration: a.vibration,
             low_pass: a.low_pass,
         },
-        ..cfg
+        ..base
     };
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let start = match &a.init_from {
@@ -260,14 +259,6 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
             Some(m)
         }
         None => None,
-    };
-    let cfg = if start.is_some() {
-        TrainConfig {
-            lr: cfg.lr / 3.0,
-            ..cfg
-        }
-    } else {
-        cfg
     };
     fit_and_save(
         start,

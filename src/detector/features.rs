@@ -59,6 +59,16 @@ impl InputKind {
     }
 }
 
+/// The names [`FromStr`](std::str::FromStr) reads.
+impl std::fmt::Display for InputKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Raw => "raw",
+            Self::Invariant => "invariant",
+        })
+    }
+}
+
 impl std::str::FromStr for InputKind {
     type Err = String;
 

@@ -29,7 +29,8 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
-/// Training settings.
+/// Training settings. The defaults are the shipped model's (models/README.md gives its
+/// command), and `rinsw train`'s and `rinsw loio`'s flags default to them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
     pub seed: u64,
@@ -45,8 +46,7 @@ pub struct TrainConfig {
     pub hidden: usize,
     pub head_hidden: usize,
     pub subsample: usize,
-    /// Blocks of the trailing-spread input (0 = none; see [`super::features`]). `rinsw train`
-    /// defaults to 5, the shipped model's; 0 here keeps library callers on the older input.
+    /// Blocks of the trailing-spread input of raw inputs (0 = none; see [`super::features`]).
     pub spread_blocks: usize,
     pub window_s: f64,
     /// Shortest random window, s (0: a random window fits in its drive, so in a drive
@@ -59,7 +59,8 @@ pub struct TrainConfig {
     pub lr_patience: usize,
     pub patience: usize,
     /// Epochs before the validation loss counts: no best weights kept, no learning-rate
-    /// halving, no early stop before this epoch (1: from the first).
+    /// halving, no early stop before this epoch (1: from the first). A validation set with a
+    /// handful of stops has lucky early epochs (models/README.md).
     pub min_epochs: usize,
     pub dropout: f32,
     pub max_minutes: f64,
@@ -72,6 +73,21 @@ pub struct TrainConfig {
     pub boundary_s: f64,
 }
 
+impl TrainConfig {
+    /// The defaults for fine-tuning a trained model on a vehicle's own drives
+    /// ([`fine_tune`]): the learning rate at a third (the weights are trained already), the
+    /// validation loss counting from the first epoch, 4 minutes.
+    pub fn fine_tuning() -> Self {
+        let d = Self::default();
+        Self {
+            lr: d.lr / 3.0,
+            min_epochs: 1,
+            max_minutes: 4.0,
+            ..d
+        }
+    }
+}
+
 impl Default for TrainConfig {
     fn default() -> Self {
         Self {
@@ -82,7 +98,7 @@ impl Default for TrainConfig {
             hidden: 64,
             head_hidden: 32,
             subsample: 10,
-            spread_blocks: 0,
+            spread_blocks: 5,
             window_s: 60.0,
             min_window_s: 0.0,
             batch: 8,
@@ -91,7 +107,7 @@ impl Default for TrainConfig {
             lr: 1e-3,
             lr_patience: 3,
             patience: 8,
-            min_epochs: 1,
+            min_epochs: 8,
             dropout: 0.4,
             max_minutes: 25.0,
             augment: Augment::default(),

@@ -66,6 +66,7 @@ fn small() -> TrainConfig {
         max_epochs: 3,
         patience: 10,
         lr: 1e-2,
+        min_epochs: 1,
         ..TrainConfig::default()
     }
 }
