@@ -16,10 +16,9 @@
 
 use criterion::Criterion;
 use nalgebra::Vector3;
-use rinsw::detector::features::{feature_count, InputKind, Normalisation};
-use rinsw::detector::invariant::INVARIANT_FEATURES;
+use rinsw::detector::features::InputKind;
 use rinsw::detector::lstm::{Arch, LstmDetector, Model, ModelConfig, StreamWeights};
-use rinsw::detector::{Detector, Thresholds};
+use rinsw::detector::Detector;
 use rinsw::nav::imu::ImuSample;
 use std::hint::black_box;
 
@@ -34,22 +33,14 @@ fn config(
     subsample: usize,
     spread_blocks: usize,
 ) -> ModelConfig {
-    let n = feature_count(spread_blocks);
-    ModelConfig {
+    ModelConfig::untrained(
         arch,
         hidden,
-        layers: 2,
         head_hidden,
-        inputs: InputKind::Raw,
+        InputKind::Raw,
         subsample,
         spread_blocks,
-        normalisation: Normalisation {
-            mean: vec![0.0; n],
-            std: vec![1.0; n],
-        },
-        thresholds: Thresholds::default(),
-        trained: serde_json::Value::Null,
-    }
+    )
 }
 
 fn detector(cfg: ModelConfig, weights: StreamWeights) -> LstmDetector {
@@ -67,14 +58,7 @@ fn bench(c: &mut Criterion) {
     };
     let mut k = 0u64;
 
-    let invariant = ModelConfig {
-        inputs: InputKind::Invariant,
-        normalisation: Normalisation {
-            mean: vec![0.0; INVARIANT_FEATURES],
-            std: vec![1.0; INVARIANT_FEATURES],
-        },
-        ..config(Arch::Shared, 64, 32, 10, 0)
-    };
+    let invariant = ModelConfig::untrained(Arch::Shared, 64, 32, InputKind::Invariant, 10, 0);
     let mut d = detector(invariant.clone(), StreamWeights::F32);
     c.bench_function(
         "detector/default (shared 2x64, invariant) per IMU sample",

@@ -77,17 +77,51 @@ pub struct ModelConfig {
     pub trained: serde_json::Value,
 }
 
+/// Number of input features of `inputs` (raw: with a trailing spread over `spread_blocks`).
+fn input_count(inputs: InputKind, spread_blocks: usize) -> usize {
+    match inputs {
+        InputKind::Raw => feature_count(spread_blocks),
+        InputKind::Invariant => INVARIANT_FEATURES,
+    }
+}
+
 fn is_zero(n: &usize) -> bool {
     *n == 0
 }
 
 impl ModelConfig {
+    /// The configuration of an untrained network of 2 layers: the identity normalisation
+    /// (mean 0, std 1 on every input, until training fits it), the paper's thresholds, no
+    /// provenance.
+    pub fn untrained(
+        arch: Arch,
+        hidden: usize,
+        head_hidden: usize,
+        inputs: InputKind,
+        subsample: usize,
+        spread_blocks: usize,
+    ) -> Self {
+        let n = input_count(inputs, spread_blocks);
+        Self {
+            arch,
+            hidden,
+            layers: 2,
+            head_hidden,
+            inputs,
+            subsample,
+            spread_blocks,
+            normalisation: Normalisation {
+                mean: vec![0.0; n],
+                std: vec![1.0; n],
+            },
+            thresholds: Thresholds::default(),
+            trained: serde_json::Value::Null,
+        }
+    }
+
     /// Number of input features of the network.
     pub fn features(&self) -> usize {
-        match self.inputs {
-            InputKind::Raw => feature_count(self.spread_blocks),
-            InputKind::Invariant => INVARIANT_FEATURES,
-        }
+        input_count(self.inputs, self.spread_blocks)
     }
 
     /// A fresh streaming front end for these inputs.

@@ -14,8 +14,8 @@ pub mod augment;
 pub mod data;
 pub mod loss;
 
-use super::features::{feature_count, Features, InputKind, Normalisation};
-use super::invariant::{INVARIANT_FEATURES, STEP_S};
+use super::features::{Features, InputKind, Normalisation};
+use super::invariant::STEP_S;
 use super::lstm::{lock_vars, Arch, Model, ModelConfig, ModelError};
 use super::score::Confusion;
 use super::Thresholds;
@@ -142,25 +142,18 @@ pub struct TrainReport {
 /// The configuration of the network `cfg` trains, its input normalisation fitted on `data`
 /// (each drive's inputs as the pipeline would compute them, references included).
 fn model_config(data: &[TrainSeq], cfg: &TrainConfig, thresholds: Thresholds) -> ModelConfig {
-    let count = match cfg.inputs {
-        InputKind::Raw => feature_count(cfg.spread_blocks),
-        InputKind::Invariant => INVARIANT_FEATURES,
-    };
     let mut mc = ModelConfig {
-        arch: cfg.arch,
-        hidden: cfg.hidden,
-        layers: 2,
-        head_hidden: cfg.head_hidden,
-        inputs: cfg.inputs,
-        subsample: cfg.subsample,
-        spread_blocks: cfg.spread_blocks,
-        normalisation: Normalisation {
-            mean: vec![0.0; count],
-            std: vec![1.0; count],
-        },
         thresholds,
-        trained: serde_json::Value::Null,
+        ..ModelConfig::untrained(
+            cfg.arch,
+            cfg.hidden,
+            cfg.head_hidden,
+            cfg.inputs,
+            cfg.subsample,
+            cfg.spread_blocks,
+        )
     };
+    let count = mc.features();
     let all_feats: Vec<Features> = data
         .iter()
         .flat_map(|s| window(s, 0, s.imu.len(), 0, &mc, &LossWeights::PLAIN, None).x)

@@ -1,7 +1,7 @@
 //! Streaming equals batch; save/load round trip; bad model files give clear errors.
 
 use super::*;
-use crate::detector::features::{feature_count, InputKind, MAX_FEATURES};
+use crate::detector::features::{InputKind, MAX_FEATURES};
 
 fn config(arch: Arch) -> ModelConfig {
     with_spread(arch, 0)
@@ -9,22 +9,7 @@ fn config(arch: Arch) -> ModelConfig {
 
 /// A small model reading the trailing spread over `spread_blocks` blocks (0: base features).
 fn with_spread(arch: Arch, spread_blocks: usize) -> ModelConfig {
-    let n = feature_count(spread_blocks);
-    ModelConfig {
-        arch,
-        hidden: 8,
-        layers: 2,
-        head_hidden: 4,
-        inputs: InputKind::Raw,
-        subsample: 5,
-        spread_blocks,
-        normalisation: Normalisation {
-            mean: vec![0.0; n],
-            std: vec![1.0; n],
-        },
-        thresholds: Thresholds::default(),
-        trained: serde_json::Value::Null,
-    }
+    ModelConfig::untrained(arch, 8, 4, InputKind::Raw, 5, spread_blocks)
 }
 
 fn features(n: usize) -> Vec<Features> {

@@ -2,7 +2,8 @@ use super::augment::{reverse_in_time, scale_spread};
 use super::data::Window;
 use super::loss::validation_loss;
 use super::*;
-use crate::detector::features::BASE_FEATURES;
+use crate::detector::features::{feature_count, BASE_FEATURES};
+use crate::detector::invariant::INVARIANT_FEATURES;
 use crate::nav::imu::{ImuSample, MotionFlags};
 use nalgebra::Vector3;
 use rand_distr::{Distribution, StandardNormal};
@@ -126,19 +127,11 @@ fn loss_weights_emphasise_stop_edges_and_follow_the_mask() {
 /// A tiny model's configuration, normalised on `seq`'s block features.
 fn tiny_config(seq: &TrainSeq) -> ModelConfig {
     ModelConfig {
-        arch: Arch::Shared,
-        hidden: 4,
-        layers: 2,
-        head_hidden: 4,
-        inputs: InputKind::Raw,
-        subsample: 10,
-        spread_blocks: 0,
         normalisation: Normalisation::fit(
             sequence_features(&seq.imu, 10, 0).0.iter(),
             BASE_FEATURES,
         ),
-        thresholds: Thresholds::default(),
-        trained: serde_json::Value::Null,
+        ..ModelConfig::untrained(Arch::Shared, 4, 4, InputKind::Raw, 10, 0)
     }
 }
 
