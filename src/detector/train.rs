@@ -6,7 +6,7 @@
 //!   improved for `lr_patience` epochs; early stopping after `patience` epochs without
 //!   improvement, or when `max_minutes` is spent; the best validation weights are kept. With
 //!   `min_epochs`, the validation loss only counts from that epoch on: a validation set with a
-//!   handful of stops has lucky epochs, and the best one was epoch 1–7 in 5 of about 12 runs.
+//!   handful of stops has lucky early epochs (models/README.md).
 //! - Dropout 0.4 on every LSTM output, from a seeded generator (candle's CPU generator cannot
 //!   be seeded), like the weight initialisation ([`Model::init`]).
 
@@ -59,8 +59,7 @@ pub struct TrainConfig {
     pub lr_patience: usize,
     pub patience: usize,
     /// Epochs before the validation loss counts: no best weights kept, no learning-rate
-    /// halving, no early stop before this epoch (1: from the first). A validation set with a
-    /// handful of stops has lucky early epochs (models/README.md).
+    /// halving, no early stop before this epoch (1: from the first).
     pub min_epochs: usize,
     pub dropout: f32,
     pub max_minutes: f64,

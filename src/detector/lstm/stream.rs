@@ -39,7 +39,7 @@ pub enum StreamWeights {
 enum Weights {
     /// Column-major: `gemv` streams the weights once in memory order (the paper-size
     /// weights, 12 MB, do not fit in this machine's 8 MB L3: that step is bound by memory
-    /// bandwidth). A row-major dot-product layout measured 10–20 % slower here.
+    /// bandwidth; models/README.md has the row-major layout it was measured against).
     F32(DMatrix<f32>),
     /// Row-major bf16 bit patterns (the upper half of the f32's bits).
     Bf16 { cols: usize, bits: Vec<u16> },

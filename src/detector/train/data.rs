@@ -3,9 +3,8 @@
 //!
 //! Windows of `window_s` seconds with random starts; where a drive has stops of ≥ 1 s, half
 //! the windows start inside one (paper: "constrains each starting sequence to be a stop"), so
-//! the recurrent state learns from a known-still beginning, as the filter initialises. Only
-//! stop starts (tried first) taught the network that stops come at the start: on held-out
-//! KITTI drives its zero-velocity recall was 0.3.
+//! the recurrent state learns from a known-still beginning, as the filter initialises; the
+//! other half start anywhere, so that stops are not only ever at the start.
 
 use super::augment::{self, scale_spread, Augment};
 use super::loss::LossWeights;
