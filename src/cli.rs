@@ -72,7 +72,8 @@ pub struct RunOptions {
     /// Detector model for `--detector lstm` (default: the shipped models/rinsw-default.safetensors, built into the binary).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Decision thresholds vel,ang,lat,up (default: the model's, else 0.95,0.95,0.5,0.5).
+    /// Decision thresholds vel,ang,lat,up (default: the model's, else 0.95,0.95,0.5,0.5;
+    /// `detector::spec::thresholds`).
     #[arg(long, value_parser = parse_thresholds)]
     pub thresholds: Option<Thresholds>,
     /// Storage of the LSTM's streaming weights: f32, or bf16 (half the memory traffic; each

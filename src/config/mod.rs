@@ -117,7 +117,7 @@ pub struct DetectorSection {
     /// LSTM model file; unset: the shipped model (`detector::spec::default_model_path`).
     pub model: Option<PathBuf>,
     /// Overrides the decision thresholds (of the model for `lstm`, of `pipeline.thresholds`
-    /// otherwise); unset: no override.
+    /// otherwise; the precedence is `detector::spec::thresholds`); unset: no override.
     pub thresholds: Option<Thresholds>,
     /// Storage of the LSTM's streaming weights: `f32` (default) or `bf16` (half the memory
     /// traffic, for a model too large for the cache; each weight rounded to 8 significant
