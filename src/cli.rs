@@ -3,10 +3,11 @@
 use crate::dataset::{self, Sequence};
 use crate::detector::amvd::ClassicalConfig;
 use crate::detector::lstm::StreamWeights;
+use crate::detector::spec::{DetectorKind, DetectorSpec};
 use crate::detector::Thresholds;
 use crate::eval;
 use crate::pipeline::PipelineConfig;
-use crate::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method, Run};
+use crate::replay::{self, InitChoice, Method, Run};
 use crate::report::{
     self, final_mounting, format_slip_table, format_table, slip_cap_deg, TableRow, SLIP_SCORED,
 };
@@ -70,7 +71,8 @@ pub struct RunOptions {
     /// Detector model for `--detector lstm` (default: the shipped models/rinsw-default.safetensors, built into the binary).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Decision thresholds vel,ang,lat,up (default: the model's, else 0.95,0.95,0.5,0.5).
+    /// Decision thresholds vel,ang,lat,up (default: the model's, else 0.95,0.95,0.5,0.5;
+    /// `detector::spec::thresholds`).
     #[arg(long, value_parser = parse_thresholds)]
     pub thresholds: Option<Thresholds>,
     /// Storage of the LSTM's streaming weights: f32, or bf16 (half the memory traffic; each

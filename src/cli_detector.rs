@@ -4,11 +4,12 @@
 
 use crate::dataset::labels::LabelConfig;
 use crate::dataset::{self, Sequence};
-use crate::detector::amvd::{default_gammas, grid_search, DEFAULT_WINDOWS};
+use crate::detector::grid::{default_gammas, grid_search, DEFAULT_WINDOWS};
 use crate::detector::lstm::{LstmDetector, Model};
 use crate::detector::score::{
-    best_precision, fixed3, format_table, sweep_thresholds, Confusion, DetectorRow, Profile, Truth,
+    best_precision, fixed3, format_table, sweep_thresholds, Confusion, DetectorRow, Truth,
 };
+use crate::detector::Profile;
 use anyhow::{Context, Result};
 use clap::Args;
 use serde::Serialize;
@@ -130,7 +131,7 @@ pub fn features_cmd(a: FeaturesArgs) -> Result<()> {
     let cfg = LabelConfig::for_sequence(&seq);
     let labels = crate::dataset::labels::ground_truth_labels(&seq, &cfg);
     let covered = crate::dataset::labels::labelled(&seq, &cfg);
-    let refs = crate::detector::train::reference_schedule(&seq.imu);
+    let refs = crate::detector::train::data::reference_schedule(&seq.imu);
     let mut fe = FrontEnd::new(InputKind::Invariant, 10, 0);
     let (feats, ends) = run_front_end(&mut fe, &seq.imu, &refs);
     let mut out = String::from("t,z_vel");
@@ -172,9 +173,13 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
     let model_path = a
         .model
         .clone()
-        .unwrap_or_else(crate::replay::default_model_path);
+        .unwrap_or_else(crate::detector::spec::default_model_path);
     let model = Model::load(&model_path)?;
-    let thresholds = a.thresholds.unwrap_or(model.net.cfg.thresholds);
+    let thresholds = crate::detector::spec::thresholds(
+        a.thresholds,
+        Some(model.net.cfg.thresholds),
+        crate::detector::Thresholds::default(),
+    );
     let subsample = model.net.cfg.subsample;
     let invariant = !model.net.cfg.inputs.is_raw();
     drop(model);
@@ -354,7 +359,7 @@ pub fn evaluate_model(
         let pred: Vec<_> = scores.iter().map(|x| thresholds.flags(x)).collect();
         let block = if invariant {
             // 0.1 s blocks at this drive's rate.
-            (0.1 * crate::detector::train::sample_rate(&s.imu))
+            (0.1 * crate::detector::train::data::sample_rate(&s.imu))
                 .round()
                 .max(1.0) as usize
         } else {

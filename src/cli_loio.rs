@@ -15,12 +15,13 @@
 use crate::cli_train::{fit_and_save, SimData};
 use crate::dataset::labels::LabelConfig;
 use crate::dataset::{self, Sequence};
-use crate::detector::amvd::{
-    best_f1, default_gammas, grid_search, grid_table_in, Alignment, Statistic, WindowUnit,
-    DEFAULT_WINDOWS,
+use crate::detector::amvd::{Alignment, Statistic};
+use crate::detector::grid::{
+    best_f1, default_gammas, grid_search, grid_table_in, WindowUnit, DEFAULT_WINDOWS,
 };
-use crate::detector::score::{best_precision, fixed3, Confusion, Profile, Truth};
+use crate::detector::score::{best_precision, fixed3, Confusion, Truth};
 use crate::detector::train::TrainConfig;
+use crate::detector::Profile;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use serde::Serialize;
@@ -34,7 +35,7 @@ pub struct LoioArgs {
     /// The IMUs to leave out, one model each.
     #[arg(long, value_delimiter = ',', default_value = "wid,vn100,kitti")]
     pub hold_out: Vec<String>,
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = TrainConfig::default().seed)]
     pub seed: u64,
     /// Where the models, table.md and report.json go.
     #[arg(long, default_value = "out/loio")]
@@ -45,11 +46,11 @@ pub struct LoioArgs {
     #[arg(long, default_value_t = 40)]
     pub max_epochs: usize,
     /// Time budget per model, minutes.
-    #[arg(long, default_value_t = 25.0)]
+    #[arg(long, default_value_t = TrainConfig::default().max_minutes)]
     pub minutes: f64,
     /// Extra z_vel loss weight within 2 s of a stop's start or end, where a car creeps
     /// (1 = none, the shipped recipe).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = TrainConfig::default().boundary_weight)]
     pub boundary_weight: f32,
     /// Score the models already in --out instead of training them.
     #[arg(long)]
@@ -67,12 +68,12 @@ const SOURCES: [(&str, Option<&str>); 4] = [
 /// Left out of every training set: its body-frame velocity is ~23° off (models/README.md).
 const EXCLUDED: [&str; 1] = ["2011_09_26_drive_0093"];
 
-/// The training configuration of the shipped models and of this protocol.
+/// The training configuration of the shipped models ([`TrainConfig::default`]) with this
+/// protocol's seed, epochs and time budget.
 pub fn training_config(seed: u64, max_epochs: usize, minutes: f64) -> TrainConfig {
     TrainConfig {
         seed,
         max_epochs,
-        min_epochs: 8,
         max_minutes: minutes,
         ..TrainConfig::default()
     }

@@ -13,6 +13,7 @@
 //! - dt > `max_gap_s`: the vehicle may have done anything meanwhile; the filter goes back to
 //!   initialising, keeping the last position and heading as the pose to restart from.
 
+use crate::detector::spec::DetectorKind;
 use crate::detector::{Detector, Scores, Thresholds};
 use crate::nav::iekf::{Cov, ErrVec, FilterConfig, Iekf, ImuInput, NavState};
 use crate::nav::imu::{ImuSample, MotionFlags};
@@ -274,7 +275,7 @@ impl Pipeline {
     /// still windows pass the static test through its coloured-noise branch, and their
     /// spreads do not mean what the detector was trained on (the detector then runs without a
     /// reference, as on a drive that never stops). It is not refreshed at later stops: the detector is trained with exactly
-    /// this rule (`detector::train::reference_schedule`), and a refresh that followed the
+    /// this rule (`detector::train::data::reference_schedule`), and a refresh that followed the
     /// detector's own flags would feed its decisions back into its inputs.
     pub fn reference(&self) -> Option<&RestSignature> {
         self.reference.as_ref()
@@ -293,8 +294,8 @@ impl Pipeline {
         &self.counters
     }
 
-    pub fn detector_name(&self) -> &str {
-        self.detector.name()
+    pub fn detector_kind(&self) -> DetectorKind {
+        self.detector.kind()
     }
 
     /// The filter, once initialised.
@@ -663,8 +664,8 @@ mod tests {
     struct StopBetween(f64, f64);
 
     impl Detector for StopBetween {
-        fn name(&self) -> &str {
-            "test"
+        fn kind(&self) -> DetectorKind {
+            DetectorKind::Oracle
         }
         fn step(&mut self, s: &ImuSample) -> Scores {
             let vel = s.t >= self.0 && s.t < self.1;
@@ -810,8 +811,8 @@ mod tests {
     }
 
     impl Detector for Recorder {
-        fn name(&self) -> &str {
-            "test"
+        fn kind(&self) -> DetectorKind {
+            DetectorKind::None
         }
         fn step(&mut self, _s: &ImuSample) -> Scores {
             Scores::default()

@@ -7,7 +7,7 @@ use crate::eval::slip::SlipScore;
 use crate::eval::{self, Metrics};
 use crate::nav::iekf::MOUNT;
 use crate::pipeline::{NavOutput, Status};
-use crate::replay::DetectorKind;
+use crate::detector::spec::DetectorKind;
 use crate::replay::{InitChoice, Method, Run};
 use serde::Serialize;
 use std::fmt::Write as _;

@@ -3,7 +3,8 @@
 
 use super::*;
 use crate::pipeline::PipelineConfig;
-use crate::replay::{self, DetectorSpec};
+use crate::detector::spec::DetectorSpec;
+use crate::replay;
 use crate::sim::{simulate, urban_drive, ImuErrors};
 
 /// One simulated urban drive with the oracle's profiles, both methods of Table I.
