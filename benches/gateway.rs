@@ -4,7 +4,7 @@
 use criterion::Criterion;
 use rinsw::can::codec::{CodecConfig, ImuAssembler, ImuEncoder, NavEncoder, NavEncoderConfig};
 use rinsw::can::dbc::Database;
-use rinsw::can::{CanFrame, RINSW_DBC};
+use rinsw::can::CanFrame;
 use rinsw::daemon::gateway::Gateway;
 use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
 use rinsw::replay::{DetectorKind, DetectorSpec};
@@ -37,7 +37,7 @@ fn gateway(db: &Database, kind: DetectorKind) -> Gateway {
 }
 
 fn bench(c: &mut Criterion) {
-    let db = Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc");
+    let db = Database::builtin().expect("dbc");
     let drive = simulate(
         &urban_drive(600.0, 1).expect("scenario"),
         100.0,

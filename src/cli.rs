@@ -876,7 +876,7 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
     use crate::can::codec::{CodecConfig, ImuEncoder, NavDecoder};
     use crate::can::log::{imu_records, write_all, Iface, LogReader, Policy};
     use crate::daemon::{run, state};
-    let db = crate::can::dbc::Database::parse(crate::can::RINSW_DBC, "dbc/rinsw.dbc")?;
+    let db = crate::can::dbc::Database::builtin()?;
     let input = a.out.join("sim_urban_imu.log");
     let output = a.out.join("sim_urban_nav.log");
     let iface = Iface::new("can0").ok_or_else(|| anyhow::anyhow!("interface name"))?;

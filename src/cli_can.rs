@@ -74,11 +74,9 @@ pub struct DecodeArgs {
 /// Warnings printed in full up to this many; the rest are counted.
 const MAX_WARNINGS_SHOWN: usize = 20;
 
+/// The DBC at `path` or the built-in one, with what loading it left out on stderr.
 fn load_dbc(path: Option<&Path>) -> Result<Database> {
-    let db = match path {
-        Some(p) => Database::load(p)?,
-        None => Database::rinsw()?,
-    };
+    let db = Database::load_or_builtin(path)?;
     if !db.warnings.is_empty() {
         eprintln!(
             "{}: {} warning(s) while loading:",
@@ -321,7 +319,7 @@ mod tests {
     /// CSV values: exact integers where nothing is scaled (enumerations too), plain decimals otherwise.
     #[test]
     fn csv_values_follow_the_convention() {
-        let db = Database::rinsw().expect("built-in DBC");
+        let db = Database::builtin().expect("built-in DBC");
         let m = db.message_by_name("NavStatus").expect("NavStatus");
         let mut data = vec![0u8; 8];
         let sig = |n: &str| m.signal(n).expect("signal");

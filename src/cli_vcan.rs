@@ -4,7 +4,7 @@
 use crate::can::codec::{CodecConfig, ImuAssembler, NavDecoder, Outcome, NAV_FRAMES};
 use crate::can::dbc::Database;
 use crate::can::log::{self, Iface, LogRecord, Pace, Policy};
-use crate::can::{socket, CanFrame, RINSW_DBC};
+use crate::can::{socket, CanFrame};
 use crate::daemon::child::DaemonChild;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -255,7 +255,7 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
     if !(a.seconds > 0.0 && a.seconds <= 3600.0) {
         bail!("--seconds must be in (0, 3600], got {}", a.seconds);
     }
-    let db = Database::parse(RINSW_DBC, "dbc/rinsw.dbc (built in)")?;
+    let db = Database::builtin()?;
 
     // Traffic: a simulated drive that starts with a stop (the daemon initialises on it).
     let scenario = crate::sim::urban_drive(a.seconds.max(20.0), 7)?;
@@ -352,7 +352,7 @@ mod tests {
     /// Input groups and their output cycles, interleaved as on a bus, with known delays.
     #[test]
     fn latencies_pair_samples_with_their_output_cycle() {
-        let db = Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc");
+        let db = Database::builtin().expect("dbc");
         let mut enc = ImuEncoder::new(&db, &CodecConfig::default()).expect("encoder");
         let mut nav = NavEncoder::new(&db, Default::default()).expect("nav encoder");
         let mut pipeline = Pipeline::new(
@@ -422,7 +422,7 @@ mod tests {
 
     #[test]
     fn the_completing_frame_is_the_last_of_each_sample() {
-        let db = Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc");
+        let db = Database::builtin().expect("dbc");
         let mut enc = ImuEncoder::new(&db, &CodecConfig::default()).expect("encoder");
         let samples: Vec<ImuSample> = (0..5)
             .map(|k| ImuSample::new(0.01 * k as f64, Vector3::zeros(), Vector3::z() * 9.8))

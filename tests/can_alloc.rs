@@ -18,7 +18,7 @@ use alloc_counter::allocations;
 
 #[test]
 fn codecs_do_not_allocate_per_frame() {
-    let db = Database::rinsw().expect("built-in DBC");
+    let db = Database::builtin().expect("built-in DBC");
     let cfg = CodecConfig::default();
     let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
     let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");

@@ -21,7 +21,7 @@ fn data() -> Option<PathBuf> {
 fn a_kitti_drive_round_trips_through_can_frames_and_a_log() {
     let Some(d) = data() else { return };
     let seq = dataset::load(&d.join("kitti/2011_09_26_drive_0009")).expect("loads");
-    let db = Database::rinsw().expect("built-in DBC");
+    let db = Database::builtin().expect("built-in DBC");
     let cfg = CodecConfig::default();
     let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
     let iface = Iface::new("can0").expect("name");

@@ -23,7 +23,7 @@ fn the_running_gateway_does_not_allocate_per_frame() {
     let scenario = rinsw::sim::urban_drive(120.0, 3).expect("scenario");
     let drive =
         rinsw::sim::simulate(&scenario, 100.0, &rinsw::sim::ImuErrors::mti300(), 3).expect("sim");
-    let db = Database::rinsw().expect("dbc");
+    let db = Database::builtin().expect("dbc");
     let mut enc = ImuEncoder::new(&db, &CodecConfig::default()).expect("encoder");
     let frames: Vec<_> = drive
         .imu

@@ -6,7 +6,6 @@
 use rinsw::can::codec::{CodecConfig, ImuAssembler, ImuEncoder, NavDecoder, Outcome};
 use rinsw::can::dbc::Database;
 use rinsw::can::log::{imu_records, write_all, Iface, LogReader, Policy};
-use rinsw::can::RINSW_DBC;
 use rinsw::config::Config;
 use rinsw::daemon::run::{run, Endpoint, Pace};
 use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig, Status};
@@ -26,7 +25,7 @@ fn tmp(name: &str) -> PathBuf {
 fn run_from_a_log_equals_the_offline_pipeline() {
     let Some(dir) = drive() else { return };
     let seq = rinsw::dataset::load(&dir).expect("drive");
-    let db = Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc");
+    let db = Database::builtin().expect("dbc");
     let codec = CodecConfig::default();
 
     // The drive as IMU frames, like `rinsw encode`.

@@ -16,7 +16,7 @@ use rinsw::can::codec::{NavDecoder, NavDecoderCounters, NavRecord, Outcome, NAV_
 use rinsw::can::dbc::Database;
 use rinsw::can::log::{imu_records, merge, read_all, write_all, Iface, LogRecord, Pace, Policy};
 use rinsw::can::socket::{self, Capture};
-use rinsw::can::{CanFrame, RINSW_DBC};
+use rinsw::can::CanFrame;
 use rinsw::config::Config;
 use rinsw::daemon::child::{DaemonChild, Ended};
 use rinsw::nav::imu::ImuSample;
@@ -79,7 +79,7 @@ fn drive(scenario: &str) -> Option<Drive> {
 }
 
 fn db() -> Database {
-    Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc")
+    Database::builtin().expect("dbc")
 }
 
 fn iface() -> Iface {

@@ -29,6 +29,9 @@ use std::fmt;
 use std::path::Path;
 use std::sync::Arc;
 
+/// The text of `dbc/rinsw.dbc`, compiled in.
+const RINSW_DBC: &str = include_str!("../../dbc/rinsw.dbc");
+
 /// Byte order of a signal: `@1` Intel (little endian), `@0` Motorola (big endian).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ByteOrder {
@@ -628,9 +631,17 @@ impl Database {
         }
     }
 
-    /// The built-in `dbc/rinsw.dbc`.
-    pub fn rinsw() -> Result<Self, DbcError> {
-        Self::parse(super::RINSW_DBC, "dbc/rinsw.dbc")
+    /// The project's database `dbc/rinsw.dbc`, built in so a binary works without the file.
+    pub fn builtin() -> Result<Self, DbcError> {
+        Self::parse(RINSW_DBC, "dbc/rinsw.dbc")
+    }
+
+    /// The DBC file at `path`, or the built-in one when there is none.
+    pub fn load_or_builtin(path: Option<&Path>) -> Result<Self, DbcError> {
+        match path {
+            Some(p) => Self::load(p),
+            None => Self::builtin(),
+        }
     }
 
     /// Parse DBC text; `source` names it in messages.

@@ -10,9 +10,6 @@ pub mod dbc;
 pub mod log;
 pub mod socket;
 
-/// The project's CAN database (`dbc/rinsw.dbc`), built in so a binary works without the file.
-pub const RINSW_DBC: &str = include_str!("../../dbc/rinsw.dbc");
-
 /// Largest 29-bit identifier.
 pub const EXTENDED_ID_MASK: u32 = 0x1FFF_FFFF;
 /// Largest 11-bit identifier.

@@ -23,7 +23,7 @@ use crate::can::codec::{ImuAssembler, NavEncoder, NAV_FRAMES};
 use crate::can::dbc::Database;
 use crate::can::log::{write_record, Iface, LogReader, LogRecord, Policy};
 use crate::can::socket;
-use crate::can::{CanFrame, RINSW_DBC};
+use crate::can::CanFrame;
 use crate::config::Config;
 use crate::pipeline::{InitMode, InitPose, Pipeline};
 use anyhow::{Context, Result};
@@ -75,8 +75,10 @@ enum In {
 
 /// Build the gateway from the configuration, warm-started from the state file if there is one.
 pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
-    let db_in = load_dbc(cfg.daemon.input_dbc.as_deref())?;
-    let db_out = load_dbc(cfg.daemon.output_dbc.as_deref())?;
+    let db_in = Database::load_or_builtin(cfg.daemon.input_dbc.as_deref())?;
+    log_warnings(&db_in);
+    let db_out = Database::load_or_builtin(cfg.daemon.output_dbc.as_deref())?;
+    log_warnings(&db_out);
     let assembler = ImuAssembler::new(&db_in, &cfg.can)?;
     let encoder = NavEncoder::new(&db_out, cfg.can_output)?;
     let (detector, thresholds) = cfg.detector.spec().build(None, cfg.pipeline.thresholds)?;
@@ -132,15 +134,11 @@ pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
     ))
 }
 
-fn load_dbc(path: Option<&Path>) -> Result<Database> {
-    let db = match path {
-        Some(p) => Database::load(p)?,
-        None => Database::parse(RINSW_DBC, "dbc/rinsw.dbc (built in)")?,
-    };
+/// What loading a DBC left out, in the log.
+fn log_warnings(db: &Database) {
     for w in &db.warnings {
         tracing::warn!(dbc = %db.source, "{w}");
     }
-    Ok(db)
 }
 
 /// Run until the input ends (logs) or a signal arrives (sockets).

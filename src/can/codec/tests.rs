@@ -6,7 +6,7 @@ use nalgebra::Rotation3;
 use proptest::prelude::*;
 
 fn db() -> Database {
-    Database::rinsw().expect("built-in DBC")
+    Database::builtin().expect("built-in DBC")
 }
 
 fn sample(k: usize) -> ImuSample {

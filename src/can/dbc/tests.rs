@@ -276,7 +276,7 @@ fn windows_1252_text_loads() {
 
 #[test]
 fn wrong_dlc_is_a_typed_error_naming_frame_database_and_message() {
-    let db = Database::rinsw().expect("built-in DBC");
+    let db = Database::builtin().expect("built-in DBC");
     let f = CanFrame::new(0x32, false, &[0; 6]).expect("frame");
     let mut out = Vec::new();
     let e = db.decode(&f, &mut out).expect_err("dlc 6");
@@ -293,7 +293,7 @@ fn wrong_dlc_is_a_typed_error_naming_frame_database_and_message() {
 
 #[test]
 fn rinsw_dbc_is_complete_and_documented() {
-    let db = Database::rinsw().expect("built-in DBC");
+    let db = Database::builtin().expect("built-in DBC");
     assert!(db.warnings.is_empty(), "{:?}", db.warnings);
     assert_eq!(db.messages.len(), 14);
     for m in &db.messages {
