@@ -24,3 +24,4 @@ pub mod nav;
 pub mod pipeline;
 pub mod replay;
 pub mod sim;
+pub mod text;

@@ -21,6 +21,7 @@ use super::{id_hex, CanFrame, FdFlags, MAX_PAYLOAD};
 use crate::nav::iekf::MOUNT;
 use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::pipeline::{Counters, NavOutput, Status};
+use crate::text::levenshtein;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
@@ -159,25 +160,9 @@ pub enum CodecError {
     Invalid(String),
 }
 
-/// Edit distance, for "did you mean".
-fn distance(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut row: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut prev = row[0];
-        row[0] = i + 1;
-        for (j, cb) in b.iter().enumerate() {
-            let cur = row[j + 1];
-            row[j + 1] = (prev + (ca != *cb) as usize).min(row[j] + 1).min(cur + 1);
-            prev = cur;
-        }
-    }
-    row[b.len()]
-}
-
 fn hint<'a>(want: &str, names: impl Iterator<Item = &'a str>) -> String {
     names
-        .map(|n| (distance(&want.to_lowercase(), &n.to_lowercase()), n))
+        .map(|n| (levenshtein(&want.to_lowercase(), &n.to_lowercase()), n))
         .filter(|(d, _)| *d <= 3)
         .min()
         .map(|(_, n)| format!(" (did you mean '{n}'?)"))

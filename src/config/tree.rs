@@ -8,6 +8,7 @@ use super::{
     env_keys, validate, Config, ConfigError, FileText, Origin, Problem, ProblemKind, ENV_PREFIX,
     ENV_SEPARATOR,
 };
+use crate::text::levenshtein;
 use config::{Environment, File, FileFormat, Source, Value, ValueKind};
 use serde_json::Value as Json;
 use std::collections::{BTreeMap, HashMap};
@@ -565,40 +566,9 @@ fn is_subsequence(a: &str, b: &str) -> bool {
     a.chars().all(|c| rest.any(|d| d == c))
 }
 
-/// Levenshtein distance in characters (insertions, deletions, substitutions).
-pub(crate) fn levenshtein(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut row: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut diag = row[0];
-        row[0] = i + 1;
-        for (j, cb) in b.iter().enumerate() {
-            let above = row[j + 1];
-            row[j + 1] = if ca == *cb {
-                diag
-            } else {
-                1 + diag.min(above).min(row[j])
-            };
-            diag = above;
-        }
-    }
-    row[b.len()]
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn levenshtein_counts_edits() {
-        assert_eq!(levenshtein("", ""), 0);
-        assert_eq!(levenshtein("abc", ""), 3);
-        assert_eq!(levenshtein("", "abc"), 3);
-        assert_eq!(levenshtein("kitten", "sitting"), 3);
-        assert_eq!(levenshtein("detecter", "detector"), 1);
-        assert_eq!(levenshtein("ab", "ba"), 2);
-        assert_eq!(levenshtein("γa", "γb"), 1);
-    }
 
     #[test]
     fn suggests_typos_and_moved_keys_but_not_noise() {
