@@ -21,6 +21,7 @@ pub mod dataset;
 pub mod detector;
 pub mod eval;
 pub mod nav;
+pub mod output;
 pub mod pipeline;
 pub mod replay;
 pub mod sim;

@@ -13,11 +13,12 @@
 //! - dt > `max_gap_s`: the vehicle may have done anything meanwhile; the filter goes back to
 //!   initialising, keeping the last position and heading as the pose to restart from.
 
-use crate::detector::{Detector, Scores, Thresholds};
+use crate::detector::{Detector, Thresholds};
 use crate::nav::iekf::{Cov, ErrVec, FilterConfig, Iekf, ImuInput, NavState};
 use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::nav::init::{Alignment, InitConfig};
 use crate::nav::still::{RestSignature, StillWindow, StopFinder};
+use crate::output::{Counters, NavOutput, Status};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
@@ -105,16 +106,6 @@ pub enum InitMode {
     Resume(Box<(NavState, Cov)>, f64),
 }
 
-/// Pipeline status on each output.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Status {
-    /// Waiting for a stop to align on; the state is not valid yet.
-    Initialising,
-    /// Navigating.
-    Running,
-}
-
 /// Why a sample was refused.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum Rejection {
@@ -124,52 +115,6 @@ pub enum Rejection {
     TimeNotIncreasing { t: f64, prev: f64 },
     #[error("out of range: |ω| {gyro:.1} rad/s or |a| {acc:.1} m/s² beyond the limits")]
     OutOfRange { t: f64, gyro: f64, acc: f64 },
-}
-
-/// Counters of what the pipeline has seen.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub struct Counters {
-    pub accepted: u64,
-    pub rejected_nonfinite: u64,
-    pub rejected_time: u64,
-    pub rejected_range: u64,
-    pub gaps: u64,
-    pub reinitialisations: u64,
-    pub updates: u64,
-    /// Stops the detector flagged that the filter's speed refuted where they started
-    /// ([`Pipeline::step`]). Some are taken later: once the speed has come down to a stop, or
-    /// the static test finds the car still.
-    pub stops_refused: u64,
-}
-
-/// One output per accepted sample.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct NavOutput {
-    pub t: f64,
-    pub status: Status,
-    /// Valid when `status == Running`.
-    pub state: NavState,
-    /// 1-σ of the 18 error-state components (ξ_R, ξ_v, ξ_p, e_bω, e_ba, δφ_c).
-    pub sigma: ErrVec,
-    /// 1-σ of the vehicle's attitude about the world axes (east, north, up): the IMU's
-    /// attitude error and the mounting's together.
-    pub sigma_attitude: Vector3<f64>,
-    /// The filter estimates the mounting (else it is held at its configured value).
-    pub mount_estimated: bool,
-    /// The slip angle β at the configured reference point (`[pipeline.filter.slip]
-    /// reference`, default the IMU), atan2(v_lat, v_fwd) in the vehicle frame, rad, and its
-    /// 1-σ (NaN below 0.5 m/s or while initialising: the angle of nothing).
-    pub slip: f64,
-    pub sigma_slip: f64,
-    pub scores: Scores,
-    /// The profiles the filter acted on: the detector's decisions, with a stop the filter
-    /// refused ([`Pipeline::step`]) cleared. On CAN, `ZeroVel` is 0 there while `ScoreVel`
-    /// is high.
-    pub flags: MotionFlags,
-    /// The interval before this sample was a gap.
-    pub gap: bool,
-    /// Pseudo-measurement rows used at this sample.
-    pub update_rows: u8,
 }
 
 /// How the search for a stop went: what the messages say when none was found.
@@ -544,7 +489,7 @@ impl Pipeline {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detector::NoDetector;
+    use crate::detector::{NoDetector, Scores};
     use crate::nav::imu::GRAVITY;
     use crate::nav::init::InitConfig;
     use nalgebra::Rotation3;

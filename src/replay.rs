@@ -13,10 +13,8 @@ use crate::eval::TrajPoint;
 use crate::nav::imu::GRAVITY;
 use crate::nav::init::{given_state, velocity_increments, Alignment, Levelling};
 use crate::nav::still::RestSignature;
-use crate::pipeline::{
-    Counters, InitMode, InitPose, NavOutput, Pipeline, PipelineConfig, Rejection, Status,
-    StopSearch,
-};
+use crate::output::{Counters, NavOutput, Status};
+use crate::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig, Rejection, StopSearch};
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 use std::path::PathBuf;

@@ -11,7 +11,7 @@ use rinsw::detector::Scores;
 use rinsw::nav::iekf::{ErrVec, NavState};
 use rinsw::nav::imu::{ImuSample, MotionFlags};
 use rinsw::nav::lie::Se23;
-use rinsw::pipeline::{Counters, NavOutput, Status};
+use rinsw::output::{Counters, NavOutput, Status};
 
 mod alloc_counter;
 use alloc_counter::allocations;

@@ -8,7 +8,8 @@ mod shared_data;
 use nalgebra::Vector3;
 use rinsw::dataset::{self, Sequence};
 use rinsw::detector::NoDetector;
-use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig, Status};
+use rinsw::output::Status;
+use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
 use rinsw::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method};
 use rinsw::sim::{self, ImuErrors, ImuModel, Scenario, VibrationSpec};
 

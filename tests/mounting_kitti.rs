@@ -11,7 +11,8 @@ mod shared_data;
 
 use nalgebra::Rotation3;
 use rinsw::dataset;
-use rinsw::pipeline::{PipelineConfig, Status};
+use rinsw::output::Status;
+use rinsw::pipeline::PipelineConfig;
 use rinsw::replay::{self, DetectorKind, DetectorSpec, InitChoice, Method};
 
 /// Tolerances of the issue: roll and pitch 0.5°, yaw 1°.
@@ -49,7 +50,7 @@ fn run(drive: &std::path::Path, turned: [f64; 3], start: [f64; 3]) -> ([[f64; 3]
         .iter()
         .find(|o| o.t >= first.t + 60.0)
         .expect("a drive of more than a minute");
-    let rpy = |o: &rinsw::pipeline::NavOutput| {
+    let rpy = |o: &rinsw::output::NavOutput| {
         let (r, p, y) = o.state.mount.euler_angles();
         [r, p, y].map(f64::to_degrees)
     };

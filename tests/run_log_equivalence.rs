@@ -8,7 +8,8 @@ use rinsw::can::dbc::Database;
 use rinsw::can::log::{imu_records, write_all, Iface, LogReader, Policy};
 use rinsw::config::Config;
 use rinsw::daemon::run::{run, Endpoint, Pace};
-use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig, Status};
+use rinsw::output::Status;
+use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
 use std::path::PathBuf;
 
 fn drive() -> Option<PathBuf> {

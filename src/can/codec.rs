@@ -20,7 +20,7 @@ use super::dbc::{Database, Raw, Saturation, SignalDef, ValueKind};
 use super::{id_hex, CanFrame, FdFlags, MAX_PAYLOAD};
 use crate::nav::iekf::MOUNT;
 use crate::nav::imu::{ImuSample, MotionFlags};
-use crate::pipeline::{Counters, NavOutput, Status};
+use crate::output::{Counters, NavOutput, Status};
 use crate::text::levenshtein;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};

@@ -8,7 +8,8 @@
 use crate::can::codec::{AssemblerCounters, ImuAssembler, NavEncoder, Outcome, NAV_FRAMES};
 use crate::can::CanFrame;
 use crate::nav::imu::ImuSample;
-use crate::pipeline::{Counters, NavOutput, Pipeline, Status};
+use crate::output::{Counters, NavOutput, Status};
+use crate::pipeline::Pipeline;
 use serde::Serialize;
 
 /// What the gateway has seen, for status logs and the tests.

@@ -53,7 +53,7 @@ pub use crate::can::log::Pace;
 pub struct Summary {
     pub gateway: super::gateway::GatewayCounters,
     pub assembler: crate::can::codec::AssemblerCounters,
-    pub pipeline: crate::pipeline::Counters,
+    pub pipeline: crate::output::Counters,
     /// Socket input (zero for a log).
     pub input: InputCounters,
     /// Socket output (zero for a log).
@@ -291,7 +291,7 @@ fn note_initialisation(gateway: &Gateway, running: &mut bool, last_note: &mut Op
     let (Some(out), p) = (gateway.last_output(), gateway.pipeline()) else {
         return;
     };
-    let now_running = out.status == crate::pipeline::Status::Running;
+    let now_running = out.status == crate::output::Status::Running;
     if now_running && !*running {
         match (p.alignment(), p.reference()) {
             (Some(al), Some(r)) => tracing::info!(
