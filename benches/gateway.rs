@@ -2,7 +2,10 @@
 //! IEKF, ten output frames encoded (`Gateway::on_frame`, no I/O). One rayon thread.
 
 use criterion::Criterion;
-use rinsw::can::codec::{CodecConfig, ImuAssembler, ImuEncoder, NavEncoder, NavEncoderConfig};
+use rinsw::can::codec::assembler::ImuAssembler;
+use rinsw::can::codec::config::{CodecConfig, NavEncoderConfig};
+use rinsw::can::codec::imu_encoder::ImuEncoder;
+use rinsw::can::codec::nav::NavEncoder;
 use rinsw::can::dbc::Database;
 use rinsw::can::CanFrame;
 use rinsw::daemon::gateway::Gateway;
@@ -57,7 +60,7 @@ fn bench(c: &mut Criterion) {
         c.bench_function(
             &format!(
                 "gateway/{kind:?}: 3 frames in, pipeline, {} frames out, per sample",
-                rinsw::can::codec::NAV_FRAMES
+                rinsw::can::codec::nav::NAV_FRAMES
             ),
             |b| {
                 b.iter(|| {

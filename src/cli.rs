@@ -874,7 +874,9 @@ fn demo_handling(a: &DemoArgs) -> Result<()> {
 /// into a trajectory and scored. The daemon warm-starts from a state file holding the
 /// vehicle's attitude and position at the start, as after a previous shutdown.
 fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) -> Result<()> {
-    use crate::can::codec::{CodecConfig, ImuEncoder, NavDecoder};
+    use crate::can::codec::config::CodecConfig;
+    use crate::can::codec::imu_encoder::ImuEncoder;
+    use crate::can::codec::nav::NavDecoder;
     use crate::can::log::{imu_records, write_all, Iface, LogReader, Policy};
     use crate::daemon::{run, state};
     let db = crate::can::dbc::Database::builtin()?;
@@ -938,7 +940,7 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
         summary.gateway.frames_in,
         summary.gateway.samples,
         summary.gateway.outputs,
-        summary.gateway.outputs * crate::can::codec::NAV_FRAMES as u64,
+        summary.gateway.outputs * crate::can::codec::nav::NAV_FRAMES as u64,
         output.display(),
         cfg.detector.kind,
         summary.warm_start

@@ -13,7 +13,7 @@
 //! are counted and reported on stderr, never guessed at. CAN FD frames decode like classical
 //! ones.
 
-use crate::can::codec::ImuEncoder;
+use crate::can::codec::imu_encoder::ImuEncoder;
 use crate::can::dbc::{Database, Decoded, FrameError, MessageDef};
 use crate::can::log::{self, Iface, LogReader, LogRecord, Policy};
 use crate::can::{id_hex, CanFrame};
@@ -314,7 +314,8 @@ fn frame_id(f: &CanFrame) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::can::codec::{NavEncoder, NavEncoderConfig};
+    use crate::can::codec::config::NavEncoderConfig;
+    use crate::can::codec::nav::NavEncoder;
 
     /// CSV values: exact integers where nothing is scaled (enumerations too), plain decimals otherwise.
     #[test]

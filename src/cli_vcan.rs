@@ -1,7 +1,9 @@
 //! `rinsw play` (a candump log onto a SocketCAN interface, with its timing) and
 //! `rinsw bench-latency` (CAN in → CAN out latency of the daemon on a live interface).
 
-use crate::can::codec::{CodecConfig, ImuAssembler, NavDecoder, Outcome, NAV_FRAMES};
+use crate::can::codec::assembler::{ImuAssembler, Outcome};
+use crate::can::codec::config::CodecConfig;
+use crate::can::codec::nav::{NavDecoder, NAV_FRAMES};
 use crate::can::dbc::Database;
 use crate::can::log::{self, Iface, LogRecord, Pace, Policy};
 use crate::can::{socket, CanFrame};
@@ -260,7 +262,7 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
     // Traffic: a simulated drive that starts with a stop (the daemon initialises on it).
     let scenario = crate::sim::urban_drive(a.seconds.max(20.0), 7)?;
     let drive = crate::sim::simulate(&scenario, 100.0, &crate::sim::ImuErrors::mti300(), 7)?;
-    let mut enc = crate::can::codec::ImuEncoder::new(&db, &CodecConfig::default())?;
+    let mut enc = crate::can::codec::imu_encoder::ImuEncoder::new(&db, &CodecConfig::default())?;
     let iface = Iface::new("can0").context("interface name")?;
     let n = ((a.seconds * 100.0) as usize).min(drive.imu.len());
     let records: Vec<LogRecord> = log::imu_records(&mut enc, &drive.imu[..n], iface)?;
@@ -287,7 +289,7 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
         .input_ids()
         .collect();
     ids.extend(
-        crate::can::codec::NavEncoder::new(&db, Default::default())?
+        crate::can::codec::nav::NavEncoder::new(&db, Default::default())?
             .ids()
             .iter()
             .map(|&id| (id, false)),
@@ -344,7 +346,8 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::can::codec::{ImuEncoder, NavEncoder};
+    use crate::can::codec::imu_encoder::ImuEncoder;
+    use crate::can::codec::nav::NavEncoder;
     use crate::nav::imu::ImuSample;
     use crate::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
     use nalgebra::Vector3;

@@ -3,9 +3,10 @@
 //! is its own test binary with a single test, so nothing else allocates meanwhile.
 
 use nalgebra::Vector3;
-use rinsw::can::codec::{
-    CodecConfig, ImuAssembler, ImuEncoder, NavDecoder, NavEncoder, NavEncoderConfig, Outcome,
-};
+use rinsw::can::codec::assembler::{ImuAssembler, Outcome};
+use rinsw::can::codec::config::{CodecConfig, NavEncoderConfig};
+use rinsw::can::codec::imu_encoder::ImuEncoder;
+use rinsw::can::codec::nav::{NavDecoder, NavEncoder};
 use rinsw::can::dbc::Database;
 use rinsw::detector::Scores;
 use rinsw::nav::iekf::{ErrVec, NavState};
@@ -84,6 +85,6 @@ fn codecs_do_not_allocate_per_frame() {
         allocs,
         0,
         "{allocs} allocations in 1000 cycles (3 IMU + 1 other + {} output frames each)",
-        rinsw::can::codec::NAV_FRAMES
+        rinsw::can::codec::nav::NAV_FRAMES
     );
 }

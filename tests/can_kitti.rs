@@ -7,7 +7,9 @@
 mod fd_imu;
 mod shared_data;
 
-use rinsw::can::codec::{CodecConfig, ImuAssembler, ImuEncoder, Outcome};
+use rinsw::can::codec::assembler::{ImuAssembler, Outcome};
+use rinsw::can::codec::config::CodecConfig;
+use rinsw::can::codec::imu_encoder::ImuEncoder;
 use rinsw::can::dbc::Database;
 use rinsw::can::log::{self, Iface, LogReader, LogRecord, Policy};
 use rinsw::dataset;

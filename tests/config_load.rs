@@ -1,6 +1,6 @@
 //! The configuration as shipped, the defaults, environment overrides and partial tables.
 
-use rinsw::can::codec::TimeSource;
+use rinsw::can::codec::config::TimeSource;
 use rinsw::config::{env_var_for, Config};
 use rinsw::detector::lstm::StreamWeights;
 use rinsw::replay::DetectorKind;
@@ -214,8 +214,9 @@ fn example_configs_load_and_map_their_imu() {
             .expect("an example names its IMU's DBC");
         let db = rinsw::can::dbc::Database::load(&root.join(dbc)).expect("its DBC loads");
         assert!(db.warnings.is_empty(), "{}: {:?}", p.display(), db.warnings);
-        rinsw::can::codec::ImuAssembler::new(&db, &c.can).expect("the mapping fits the DBC");
-        rinsw::can::codec::ImuEncoder::new(&db, &c.can).expect("and encodes");
+        rinsw::can::codec::assembler::ImuAssembler::new(&db, &c.can)
+            .expect("the mapping fits the DBC");
+        rinsw::can::codec::imu_encoder::ImuEncoder::new(&db, &c.can).expect("and encodes");
         n += 1;
     }
     assert!(n >= 1, "no example in {}", dir.display());

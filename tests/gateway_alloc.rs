@@ -2,7 +2,8 @@
 //! nothing per frame once running (DESIGN: no allocation per sample in the daemon). Counts heap
 //! allocations with a wrapping global allocator; its own test binary with a single test.
 
-use rinsw::can::codec::{CodecConfig, ImuEncoder};
+use rinsw::can::codec::config::CodecConfig;
+use rinsw::can::codec::imu_encoder::ImuEncoder;
 use rinsw::can::dbc::Database;
 use rinsw::config::Config;
 use rinsw::daemon::gateway::Step;

@@ -3,7 +3,10 @@
 //! quantisation (1 mm position). Real drive: KITTI 2011_09_26_drive_0084 (starts stopped, so the
 //! daemon self-initialises as in the vehicle).
 
-use rinsw::can::codec::{CodecConfig, ImuAssembler, ImuEncoder, NavDecoder, Outcome};
+use rinsw::can::codec::assembler::{ImuAssembler, Outcome};
+use rinsw::can::codec::config::CodecConfig;
+use rinsw::can::codec::imu_encoder::ImuEncoder;
+use rinsw::can::codec::nav::NavDecoder;
 use rinsw::can::dbc::Database;
 use rinsw::can::log::{imu_records, write_all, Iface, LogReader, Policy};
 use rinsw::config::Config;

@@ -11,8 +11,11 @@
 
 mod fd_imu;
 
-use rinsw::can::codec::{AssemblerCounters, CodecConfig, ImuAssembler, ImuEncoder};
-use rinsw::can::codec::{NavDecoder, NavDecoderCounters, NavRecord, Outcome, NAV_FRAMES};
+use rinsw::can::codec::assembler::Outcome;
+use rinsw::can::codec::assembler::{AssemblerCounters, ImuAssembler};
+use rinsw::can::codec::config::CodecConfig;
+use rinsw::can::codec::imu_encoder::ImuEncoder;
+use rinsw::can::codec::nav::{NavDecoder, NavDecoderCounters, NavRecord, NAV_FRAMES};
 use rinsw::can::dbc::Database;
 use rinsw::can::log::{imu_records, merge, read_all, write_all, Iface, LogRecord, Pace, Policy};
 use rinsw::can::socket::{self, Capture};
@@ -95,7 +98,7 @@ fn tmpdir(scenario: &str) -> PathBuf {
 }
 
 fn output_ids() -> Vec<(u32, bool)> {
-    rinsw::can::codec::NavEncoder::new(&db(), Default::default())
+    rinsw::can::codec::nav::NavEncoder::new(&db(), Default::default())
         .expect("encoder")
         .ids()
         .iter()

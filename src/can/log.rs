@@ -396,7 +396,7 @@ pub fn write_record<W: Write>(w: &mut W, r: &LogRecord) -> io::Result<()> {
 /// IMU samples as input frames (one record per frame, stamped with the sample time): what
 /// `rinsw encode` writes and the demo replays.
 pub fn imu_records(
-    enc: &mut super::codec::ImuEncoder,
+    enc: &mut super::codec::imu_encoder::ImuEncoder,
     imu: &[crate::nav::imu::ImuSample],
     iface: Iface,
 ) -> Result<Vec<LogRecord>, super::dbc::EncodeError> {

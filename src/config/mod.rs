@@ -22,7 +22,7 @@
 mod tree;
 mod validate;
 
-use crate::can::codec::{CodecConfig, NavEncoderConfig};
+use crate::can::codec::config::{CodecConfig, NavEncoderConfig};
 use crate::detector::amvd::ClassicalConfig;
 use crate::detector::lstm::StreamWeights;
 use crate::detector::Thresholds;

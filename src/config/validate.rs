@@ -2,7 +2,7 @@
 //! run with. Each problem names its dotted key; the caller adds where it was set.
 
 use super::Config;
-use crate::can::codec::{CodecConfig, TimeSource};
+use crate::can::codec::config::{CodecConfig, TimeSource};
 use crate::detector::Thresholds;
 use crate::replay::DetectorKind;
 

@@ -5,7 +5,8 @@
 //! frame can do wrong (wrong DLC, unknown ID, NaN, out of range, duplicates, time going back)
 //! ends as a counted rejection in the assembler or the pipeline, never as a panic.
 
-use crate::can::codec::{AssemblerCounters, ImuAssembler, NavEncoder, Outcome, NAV_FRAMES};
+use crate::can::codec::assembler::{AssemblerCounters, ImuAssembler, Outcome};
+use crate::can::codec::nav::{NavEncoder, NAV_FRAMES};
 use crate::can::CanFrame;
 use crate::nav::imu::ImuSample;
 use crate::output::{Counters, NavOutput, Status};

@@ -19,7 +19,8 @@
 use super::gateway::{Gateway, Step};
 use super::state_writer::StateWriter;
 use super::{notify, state};
-use crate::can::codec::{ImuAssembler, NavEncoder, NAV_FRAMES};
+use crate::can::codec::assembler::ImuAssembler;
+use crate::can::codec::nav::{NavEncoder, NAV_FRAMES};
 use crate::can::dbc::Database;
 use crate::can::log::{write_record, Iface, LogReader, LogRecord, Policy};
 use crate::can::socket;
@@ -52,7 +53,7 @@ pub use crate::can::log::Pace;
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Summary {
     pub gateway: super::gateway::GatewayCounters,
-    pub assembler: crate::can::codec::AssemblerCounters,
+    pub assembler: crate::can::codec::assembler::AssemblerCounters,
     pub pipeline: crate::output::Counters,
     /// Socket input (zero for a log).
     pub input: InputCounters,

@@ -1,8 +1,16 @@
-use super::*;
+use super::assembler::*;
+use super::config::*;
+use super::imu_encoder::*;
+use super::nav::*;
+use crate::can::dbc::Database;
+use crate::can::CanFrame;
 use crate::detector::Scores;
 use crate::nav::iekf::{ErrVec, NavState};
+use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::nav::lie::Se23;
+use crate::output::{Counters, NavOutput, Status};
 use nalgebra::Rotation3;
+use nalgebra::Vector3;
 use proptest::prelude::*;
 
 fn db() -> Database {
