@@ -877,14 +877,14 @@ fn demo_through_can(a: &DemoArgs, drive: &crate::sim::SimDrive, seq: &Sequence) 
     use crate::can::codec::config::CodecConfig;
     use crate::can::codec::imu_encoder::ImuEncoder;
     use crate::can::codec::nav::NavDecoder;
-    use crate::can::log::{imu_records, write_all, Iface, LogReader, Policy};
+    use crate::can::log::{write_all, Iface, LogReader, Policy};
     use crate::daemon::{run, state};
     let db = crate::can::dbc::Database::builtin()?;
     let input = a.out.join("sim_urban_imu.log");
     let output = a.out.join("sim_urban_nav.log");
     let iface = Iface::new("can0").ok_or_else(|| anyhow::anyhow!("interface name"))?;
     let mut enc = ImuEncoder::new(&db, &CodecConfig::default())?;
-    write_all(&input, &imu_records(&mut enc, &seq.imu, iface)?)
+    write_all(&input, &enc.log_records(&seq.imu, iface)?)
         .with_context(|| format!("writing {}", input.display()))?;
     // The default detector has never seen this drive (the simulated training drives use
     // other seeds); the gap to the oracle row above is the detector's, the CAN path adds

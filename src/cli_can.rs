@@ -108,7 +108,8 @@ pub fn encode_cmd(a: EncodeArgs) -> Result<()> {
     let iface = Iface::new(&a.iface)
         .with_context(|| format!("interface name '{}': 1-15 printable characters", a.iface))?;
     let mut enc = ImuEncoder::new(&db, &codec)?;
-    let imu = log::imu_records(&mut enc, &seq.imu, iface)
+    let imu = enc
+        .log_records(&seq.imu, iface)
         .with_context(|| format!("{}: encoding the IMU samples", seq.name))?;
     let n_imu = imu.len();
     let records = match &a.merge {

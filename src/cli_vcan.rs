@@ -265,7 +265,7 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
     let mut enc = crate::can::codec::imu_encoder::ImuEncoder::new(&db, &CodecConfig::default())?;
     let iface = Iface::new("can0").context("interface name")?;
     let n = ((a.seconds * 100.0) as usize).min(drive.imu.len());
-    let records: Vec<LogRecord> = log::imu_records(&mut enc, &drive.imu[..n], iface)?;
+    let records: Vec<LogRecord> = enc.log_records(&drive.imu[..n], iface)?;
 
     let dir = std::env::temp_dir().join(format!("rinsw-bench-latency-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -431,7 +431,7 @@ mod tests {
             .map(|k| ImuSample::new(0.01 * k as f64, Vector3::zeros(), Vector3::z() * 9.8))
             .collect();
         let iface = Iface::new("can0").expect("iface");
-        let records = log::imu_records(&mut enc, &samples, iface).expect("records");
+        let records = enc.log_records(&samples, iface).expect("records");
         let last = records.last().expect("frames").frame;
         assert!(records.len() > samples.len(), "several frames per sample");
         assert_eq!(completing_id(&records), Some((last.id, last.extended)));

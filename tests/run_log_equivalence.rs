@@ -8,7 +8,7 @@ use rinsw::can::codec::config::CodecConfig;
 use rinsw::can::codec::imu_encoder::ImuEncoder;
 use rinsw::can::codec::nav::NavDecoder;
 use rinsw::can::dbc::Database;
-use rinsw::can::log::{imu_records, write_all, Iface, LogReader, Policy};
+use rinsw::can::log::{write_all, Iface, LogReader, Policy};
 use rinsw::config::Config;
 use rinsw::daemon::run::{run, Endpoint, Pace};
 use rinsw::output::Status;
@@ -35,8 +35,9 @@ fn run_from_a_log_equals_the_offline_pipeline() {
     // The drive as IMU frames, like `rinsw encode`.
     let input = tmp("in.log");
     let mut enc = ImuEncoder::new(&db, &codec).expect("encoder");
-    let records =
-        imu_records(&mut enc, &seq.imu, Iface::new("can0").expect("iface")).expect("encode");
+    let records = enc
+        .log_records(&seq.imu, Iface::new("can0").expect("iface"))
+        .expect("encode");
     write_all(&input, &records).expect("write");
 
     // The daemon loop, from and to logs.

@@ -17,7 +17,7 @@ use rinsw::can::codec::config::CodecConfig;
 use rinsw::can::codec::imu_encoder::ImuEncoder;
 use rinsw::can::codec::nav::{NavDecoder, NavDecoderCounters, NavRecord, NAV_FRAMES};
 use rinsw::can::dbc::Database;
-use rinsw::can::log::{imu_records, merge, read_all, write_all, Iface, LogRecord, Pace, Policy};
+use rinsw::can::log::{merge, read_all, write_all, Iface, LogRecord, Pace, Policy};
 use rinsw::can::socket::{self, Capture};
 use rinsw::can::CanFrame;
 use rinsw::config::Config;
@@ -75,7 +75,7 @@ fn drive(scenario: &str) -> Option<Drive> {
     };
     let seq = rinsw::dataset::load(&dir).expect("drive");
     let mut enc = ImuEncoder::new(&db(), &CodecConfig::default()).expect("encoder");
-    let frames = imu_records(&mut enc, &seq.imu, iface()).expect("encode");
+    let frames = enc.log_records(&seq.imu, iface()).expect("encode");
     Some(Drive {
         samples: seq.imu,
         frames,

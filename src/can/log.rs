@@ -392,28 +392,6 @@ pub fn write_record<W: Write>(w: &mut W, r: &LogRecord) -> io::Result<()> {
     writeln!(w, "{r}")
 }
 
-/// Merge two logs by time; at equal time stamps `a` comes first, each keeps its own order.
-/// IMU samples as input frames (one record per frame, stamped with the sample time): what
-/// `rinsw encode` writes and the demo replays.
-pub fn imu_records(
-    enc: &mut super::codec::imu_encoder::ImuEncoder,
-    imu: &[crate::nav::imu::ImuSample],
-    iface: Iface,
-) -> Result<Vec<LogRecord>, super::dbc::EncodeError> {
-    let mut out = Vec::with_capacity(imu.len() * 3);
-    for s in imu {
-        let t_us = (s.t * 1e6).round().max(0.0) as u64;
-        for f in enc.encode(s)?.frames() {
-            out.push(LogRecord {
-                t_us,
-                iface,
-                frame: *f,
-            });
-        }
-    }
-    Ok(out)
-}
-
 /// Write records as a `candump -L` log.
 pub fn write_all(path: &Path, records: &[LogRecord]) -> io::Result<()> {
     let mut w = io::BufWriter::new(std::fs::File::create(path)?);
@@ -423,6 +401,7 @@ pub fn write_all(path: &Path, records: &[LogRecord]) -> io::Result<()> {
     w.flush()
 }
 
+/// Merge two logs by time; at equal time stamps `a` comes first, each keeps its own order.
 pub fn merge(a: &[LogRecord], b: &[LogRecord]) -> Vec<LogRecord> {
     let mut out = Vec::with_capacity(a.len() + b.len());
     let (mut i, mut j) = (0, 0);

@@ -5,6 +5,7 @@
 use super::assembler::{Channel, ImuAssembler, Part, TimeChannel};
 use super::config::{CodecConfig, CodecError};
 use crate::can::dbc::{Database, EncodeError, Raw, Saturation};
+use crate::can::log::{Iface, LogRecord};
 use crate::can::{CanFrame, FdFlags, MAX_PAYLOAD};
 use crate::nav::imu::ImuSample;
 
@@ -108,5 +109,26 @@ impl ImuEncoder {
         }
         self.counter = self.counter.wrapping_add(1);
         Ok(set)
+    }
+
+    /// Samples as the input frames of a `candump -L` log, one record per frame stamped with the
+    /// sample time: what `rinsw encode` writes and the demo replays.
+    pub fn log_records(
+        &mut self,
+        imu: &[ImuSample],
+        iface: Iface,
+    ) -> Result<Vec<LogRecord>, EncodeError> {
+        let mut out = Vec::with_capacity(imu.len() * self.parts.len());
+        for s in imu {
+            let t_us = (s.t * 1e6).round().max(0.0) as u64;
+            for f in self.encode(s)?.frames() {
+                out.push(LogRecord {
+                    t_us,
+                    iface,
+                    frame: *f,
+                });
+            }
+        }
+        Ok(out)
     }
 }
