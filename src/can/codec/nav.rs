@@ -43,20 +43,61 @@ pub fn nav_crc(id: u32, payload: &[u8]) -> u8 {
 /// Frames in one navigation cycle.
 pub const NAV_FRAMES: usize = 11;
 
-/// Output message names, in the order they are sent.
-pub const NAV_MESSAGES: [&str; NAV_FRAMES] = [
-    "NavStatus",
-    "NavPositionX",
-    "NavPositionY",
-    "NavPositionZ",
-    "NavVelocity",
-    "NavVelocitySigma",
-    "NavAttitude",
-    "NavSlip",
-    "NavMotion",
-    "NavCounters",
-    "NavMounting",
-];
+/// The output messages, in the order they are sent: a message's discriminant is its place in
+/// a cycle (in [`NavEncoder::ids`], in the frames of [`NavEncoder::encode`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum NavMessage {
+    Status,
+    PositionX,
+    PositionY,
+    PositionZ,
+    Velocity,
+    VelocitySigma,
+    Attitude,
+    Slip,
+    Motion,
+    Counters,
+    Mounting,
+}
+
+impl NavMessage {
+    /// Every output message, in sending order.
+    pub const ALL: [NavMessage; NAV_FRAMES] = [
+        NavMessage::Status,
+        NavMessage::PositionX,
+        NavMessage::PositionY,
+        NavMessage::PositionZ,
+        NavMessage::Velocity,
+        NavMessage::VelocitySigma,
+        NavMessage::Attitude,
+        NavMessage::Slip,
+        NavMessage::Motion,
+        NavMessage::Counters,
+        NavMessage::Mounting,
+    ];
+
+    /// The message's name in the DBC.
+    pub const fn name(self) -> &'static str {
+        match self {
+            NavMessage::Status => "NavStatus",
+            NavMessage::PositionX => "NavPositionX",
+            NavMessage::PositionY => "NavPositionY",
+            NavMessage::PositionZ => "NavPositionZ",
+            NavMessage::Velocity => "NavVelocity",
+            NavMessage::VelocitySigma => "NavVelocitySigma",
+            NavMessage::Attitude => "NavAttitude",
+            NavMessage::Slip => "NavSlip",
+            NavMessage::Motion => "NavMotion",
+            NavMessage::Counters => "NavCounters",
+            NavMessage::Mounting => "NavMounting",
+        }
+    }
+
+    /// Its place in a cycle.
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+}
 
 /// Detector names and their `Detector` codes (VAL_ table of NavStatus.Detector).
 pub const DETECTORS: [(&str, u8); 5] = [
@@ -71,7 +112,7 @@ pub const DETECTOR_OTHER: u8 = 15;
 
 #[derive(Debug, Clone)]
 struct S {
-    msg: usize,
+    msg: NavMessage,
     sig: SignalDef,
 }
 
@@ -118,11 +159,12 @@ impl NavLayout {
     fn new(db: &Database) -> Result<Self, CodecError> {
         let mut ids = [0u32; NAV_FRAMES];
         let mut alive = Vec::new();
-        for (k, name) in NAV_MESSAGES.iter().enumerate() {
+        for m in NavMessage::ALL {
+            let name = m.name();
             let (mi, c) = find(db, name, "Crc")?;
             let (_, a) = find(db, name, "AliveCounter")?;
-            let m = &db.messages[mi];
-            if m.size != 8 || m.extended {
+            let def = &db.messages[mi];
+            if def.size != 8 || def.extended {
                 return Err(CodecError::Invalid(format!(
                     "{name}: output messages must be standard 8-byte frames"
                 )));
@@ -132,72 +174,89 @@ impl NavLayout {
                     "{name}.Crc must be byte 0 (0|8@1+)"
                 )));
             }
-            ids[k] = m.id;
+            ids[m.index()] = def.id;
             alive.push(a);
         }
-        let s = |k: usize, sig: &str| -> Result<S, CodecError> {
+        use NavMessage::*;
+        let s = |msg: NavMessage, sig: &str| -> Result<S, CodecError> {
             Ok(S {
-                msg: k,
-                sig: find(db, NAV_MESSAGES[k], sig)?.1,
+                msg,
+                sig: find(db, msg.name(), sig)?.1,
             })
         };
         Ok(Self {
             ids,
             alive,
-            gap: s(0, "Gap")?,
-            nav_time: s(0, "NavTime")?,
-            init_state: s(0, "InitState")?,
-            detector: s(0, "Detector")?,
-            update_rows: s(0, "UpdateRows")?,
-            reinit: s(0, "Reinitialisations")?,
-            pos_valid: [s(1, "PosValid")?, s(2, "PosValid")?, s(3, "PosValid")?],
-            pos: [s(1, "PosLocalX")?, s(2, "PosLocalY")?, s(3, "PosLocalZ")?],
-            sigma_pos: [s(1, "SigmaPosX")?, s(2, "SigmaPosY")?, s(3, "SigmaPosZ")?],
-            vel_valid: s(4, "VelValid")?,
-            vel: [s(4, "VelForward")?, s(4, "VelLateral")?, s(4, "VelUp")?],
-            vel_sigma_valid: s(5, "VelSigmaValid")?,
-            sigma_vel: [
-                s(5, "SigmaVelEast")?,
-                s(5, "SigmaVelNorth")?,
-                s(5, "SigmaVelUp")?,
+            gap: s(Status, "Gap")?,
+            nav_time: s(Status, "NavTime")?,
+            init_state: s(Status, "InitState")?,
+            detector: s(Status, "Detector")?,
+            update_rows: s(Status, "UpdateRows")?,
+            reinit: s(Status, "Reinitialisations")?,
+            pos_valid: [
+                s(PositionX, "PosValid")?,
+                s(PositionY, "PosValid")?,
+                s(PositionZ, "PosValid")?,
             ],
-            att_valid: s(6, "AttValid")?,
-            heading: s(6, "Heading")?,
-            pitch: s(6, "Pitch")?,
-            roll: s(6, "Roll")?,
-            slip_valid: s(7, "SlipValid")?,
-            slip: s(7, "SlipAngle")?,
-            sigma_heading: s(7, "SigmaHeading")?,
-            sigma_tilt: s(7, "SigmaTilt")?,
-            sigma_slip: s(7, "SigmaSlip")?,
+            pos: [
+                s(PositionX, "PosLocalX")?,
+                s(PositionY, "PosLocalY")?,
+                s(PositionZ, "PosLocalZ")?,
+            ],
+            sigma_pos: [
+                s(PositionX, "SigmaPosX")?,
+                s(PositionY, "SigmaPosY")?,
+                s(PositionZ, "SigmaPosZ")?,
+            ],
+            vel_valid: s(Velocity, "VelValid")?,
+            vel: [
+                s(Velocity, "VelForward")?,
+                s(Velocity, "VelLateral")?,
+                s(Velocity, "VelUp")?,
+            ],
+            vel_sigma_valid: s(VelocitySigma, "VelSigmaValid")?,
+            sigma_vel: [
+                s(VelocitySigma, "SigmaVelEast")?,
+                s(VelocitySigma, "SigmaVelNorth")?,
+                s(VelocitySigma, "SigmaVelUp")?,
+            ],
+            att_valid: s(Attitude, "AttValid")?,
+            heading: s(Attitude, "Heading")?,
+            pitch: s(Attitude, "Pitch")?,
+            roll: s(Attitude, "Roll")?,
+            slip_valid: s(Slip, "SlipValid")?,
+            slip: s(Slip, "SlipAngle")?,
+            sigma_heading: s(Slip, "SigmaHeading")?,
+            sigma_tilt: s(Slip, "SigmaTilt")?,
+            sigma_slip: s(Slip, "SigmaSlip")?,
             flags: [
-                s(8, "ZeroVel")?,
-                s(8, "ZeroAng")?,
-                s(8, "ZeroLat")?,
-                s(8, "ZeroUp")?,
+                s(Motion, "ZeroVel")?,
+                s(Motion, "ZeroAng")?,
+                s(Motion, "ZeroLat")?,
+                s(Motion, "ZeroUp")?,
             ],
             scores: [
-                s(8, "ScoreVel")?,
-                s(8, "ScoreAng")?,
-                s(8, "ScoreLat")?,
-                s(8, "ScoreUp")?,
+                s(Motion, "ScoreVel")?,
+                s(Motion, "ScoreAng")?,
+                s(Motion, "ScoreLat")?,
+                s(Motion, "ScoreUp")?,
             ],
-            scores_valid: s(8, "ScoresValid")?,
+            scores_valid: s(Motion, "ScoresValid")?,
             rejected: [
-                s(9, "RejectedNonFinite")?,
-                s(9, "RejectedTime")?,
-                s(9, "RejectedRange")?,
+                s(Counters, "RejectedNonFinite")?,
+                s(Counters, "RejectedTime")?,
+                s(Counters, "RejectedRange")?,
             ],
-            gap_count: s(9, "GapCount")?,
-            mount_valid: s(10, "MountValid")?,
-            mount_estimated: s(10, "MountEstimated")?,
+            gap_count: s(Counters, "GapCount")?,
+            mount_valid: s(Mounting, "MountValid")?,
+            mount_estimated: s(Mounting, "MountEstimated")?,
             mount: [
-                s(10, "MountRoll")?,
-                s(10, "MountPitch")?,
-                s(10, "MountYaw")?,
+                s(Mounting, "MountRoll")?,
+                s(Mounting, "MountPitch")?,
+                s(Mounting, "MountYaw")?,
             ],
-            sigma_mount_tilt: s(10, "SigmaMountTilt")?,
-            sigma_mount_yaw: s(10, "SigmaMountYaw")?,
+            sigma_mount_tilt: s(Mounting, "SigmaMountTilt")?,
+            sigma_mount_yaw: s(Mounting, "SigmaMountYaw")?,
         })
     }
 }
@@ -243,11 +302,13 @@ impl NavEncoder {
         let x = &out.state;
         // Flags and counters: plain values that always fit (saturating where they might not).
         let put = |frames: &mut [CanFrame; NAV_FRAMES], s: &S, v: f64| {
-            let _ = s.sig.encode(&mut frames[s.msg].data, v, Saturation::Range);
+            let _ = s
+                .sig
+                .encode(&mut frames[s.msg.index()].data, v, Saturation::Range);
         };
         // Navigation values: saturate to the DBC range; NaN or not running → marker.
         let nav = |frames: &mut [CanFrame; NAV_FRAMES], s: &S, v: f64| -> bool {
-            let d = &mut frames[s.msg].data;
+            let d = &mut frames[s.msg.index()].data;
             if running && !v.is_nan() {
                 // Keep one step inside the raw range so a saturated value is not the marker.
                 let r = s.sig.to_raw(v, Saturation::Range);
@@ -271,7 +332,10 @@ impl NavEncoder {
         } else {
             0
         };
-        let _ = nt.encode_raw(&mut frames[0].data, Raw::Unsigned(ticks));
+        let _ = nt.encode_raw(
+            &mut frames[NavMessage::Status.index()].data,
+            Raw::Unsigned(ticks),
+        );
         put(&mut frames, &l.init_state, running as u8 as f64);
         let det = DETECTORS
             .iter()
@@ -563,7 +627,7 @@ impl NavDecoder {
             self.mask = 0;
             self.pending_alive = Some(a);
         }
-        self.read(k, d);
+        self.read(NavMessage::ALL[k], d);
         self.mask |= 1 << k;
         if self.mask == (1 << NAV_FRAMES) - 1 {
             self.mask = 0;
@@ -574,77 +638,67 @@ impl NavDecoder {
         None
     }
 
-    fn read(&mut self, k: usize, d: &[u8]) {
+    fn read(&mut self, m: NavMessage, d: &[u8]) {
         let l = &self.l;
         let r = &mut self.pending;
         let int = |s: &S| s.sig.raw(d).and_then(|r| r.as_i128()).unwrap_or(0);
+        let flag = |s: &S| int(s) != 0;
         // Navigation values carry the not-available marker; scores and time do not.
         let val = |s: &S| match s.sig.raw(d) {
             Some(raw) if raw != s.sig.invalid_raw() => s.sig.physical(raw),
             _ => f64::NAN,
         };
+        // A navigation value under its message's valid flag: NaN when the flag is clear.
+        let valid_val = |valid: bool, s: &S| if valid { val(s) } else { f64::NAN };
         let plain = |s: &S| s.sig.decode(d).unwrap_or(f64::NAN);
-        match k {
-            0 => {
+        match m {
+            NavMessage::Status => {
                 r.t = plain(&l.nav_time);
-                r.gap = int(&l.gap) != 0;
+                r.gap = flag(&l.gap);
                 r.running = int(&l.init_state) == 1;
                 r.detector = int(&l.detector) as u8;
                 r.update_rows = int(&l.update_rows) as u8;
                 r.reinitialisations = int(&l.reinit) as u8;
             }
-            1..=3 => {
-                let i = k - 1;
-                let valid = int(&l.pos_valid[i]) != 0;
-                r.position[i] = if valid { val(&l.pos[i]) } else { f64::NAN };
-                r.sigma_position[i] = if valid {
-                    val(&l.sigma_pos[i])
-                } else {
-                    f64::NAN
-                };
+            NavMessage::PositionX | NavMessage::PositionY | NavMessage::PositionZ => {
+                let i = m.index() - NavMessage::PositionX.index();
+                let valid = flag(&l.pos_valid[i]);
+                r.position[i] = valid_val(valid, &l.pos[i]);
+                r.sigma_position[i] = valid_val(valid, &l.sigma_pos[i]);
             }
-            4 => {
-                let valid = int(&l.vel_valid) != 0;
+            NavMessage::Velocity => {
+                let valid = flag(&l.vel_valid);
                 for i in 0..3 {
-                    r.velocity[i] = if valid { val(&l.vel[i]) } else { f64::NAN };
+                    r.velocity[i] = valid_val(valid, &l.vel[i]);
                 }
             }
-            5 => {
-                let valid = int(&l.vel_sigma_valid) != 0;
+            NavMessage::VelocitySigma => {
+                let valid = flag(&l.vel_sigma_valid);
                 for i in 0..3 {
-                    r.sigma_velocity[i] = if valid {
-                        val(&l.sigma_vel[i])
-                    } else {
-                        f64::NAN
-                    };
+                    r.sigma_velocity[i] = valid_val(valid, &l.sigma_vel[i]);
                 }
             }
-            6 => {
-                let valid = int(&l.att_valid) != 0;
-                let v = |s: &S| if valid { val(s) } else { f64::NAN };
-                r.heading_deg = v(&l.heading);
-                r.pitch_deg = v(&l.pitch);
-                r.roll_deg = v(&l.roll);
+            NavMessage::Attitude => {
+                let valid = flag(&l.att_valid);
+                r.heading_deg = valid_val(valid, &l.heading);
+                r.pitch_deg = valid_val(valid, &l.pitch);
+                r.roll_deg = valid_val(valid, &l.roll);
             }
-            7 => {
-                let slip_valid = int(&l.slip_valid) != 0;
+            NavMessage::Slip => {
+                let slip_valid = flag(&l.slip_valid);
                 r.slip_deg = slip_valid.then(|| val(&l.slip));
-                r.sigma_slip_deg = if slip_valid {
-                    val(&l.sigma_slip)
-                } else {
-                    f64::NAN
-                };
+                r.sigma_slip_deg = valid_val(slip_valid, &l.sigma_slip);
                 r.sigma_heading_deg = val(&l.sigma_heading);
                 r.sigma_tilt_deg = val(&l.sigma_tilt);
             }
-            8 => {
+            NavMessage::Motion => {
                 r.flags = MotionFlags {
-                    vel: int(&l.flags[0]) != 0,
-                    ang: int(&l.flags[1]) != 0,
-                    lat: int(&l.flags[2]) != 0,
-                    up: int(&l.flags[3]) != 0,
+                    vel: flag(&l.flags[0]),
+                    ang: flag(&l.flags[1]),
+                    lat: flag(&l.flags[2]),
+                    up: flag(&l.flags[3]),
                 };
-                let valid = int(&l.scores_valid) != 0;
+                let valid = flag(&l.scores_valid);
                 for i in 0..4 {
                     r.scores[i] = if valid {
                         plain(&l.scores[i]) as f32
@@ -653,20 +707,20 @@ impl NavDecoder {
                     };
                 }
             }
-            10 => {
-                let valid = int(&l.mount_valid) != 0;
-                for i in 0..3 {
-                    r.mount_rpy_deg[i] = if valid { val(&l.mount[i]) } else { f64::NAN };
-                }
-                r.mount_estimated = int(&l.mount_estimated) != 0;
-                r.sigma_mount_tilt_deg = val(&l.sigma_mount_tilt);
-                r.sigma_mount_yaw_deg = val(&l.sigma_mount_yaw);
-            }
-            _ => {
+            NavMessage::Counters => {
                 r.rejected_nonfinite = int(&l.rejected[0]) as u16;
                 r.rejected_time = int(&l.rejected[1]) as u16;
                 r.rejected_range = int(&l.rejected[2]) as u16;
                 r.gap_count = int(&l.gap_count) as u16;
+            }
+            NavMessage::Mounting => {
+                let valid = flag(&l.mount_valid);
+                for i in 0..3 {
+                    r.mount_rpy_deg[i] = valid_val(valid, &l.mount[i]);
+                }
+                r.mount_estimated = flag(&l.mount_estimated);
+                r.sigma_mount_tilt_deg = val(&l.sigma_mount_tilt);
+                r.sigma_mount_yaw_deg = val(&l.sigma_mount_yaw);
             }
         }
     }

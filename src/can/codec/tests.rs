@@ -58,6 +58,19 @@ fn samples_of(asm: &mut ImuAssembler, frames: &[CanFrame]) -> Vec<ImuSample> {
 }
 
 #[test]
+fn nav_messages_are_the_table_in_sending_order() {
+    let db = db();
+    let ids = NavEncoder::new(&db, NavEncoderConfig::default())
+        .expect("encoder")
+        .ids();
+    for (k, m) in NavMessage::ALL.into_iter().enumerate() {
+        assert_eq!(m.index(), k, "{m:?}");
+        let def = db.message_by_name(m.name()).expect("in the DBC");
+        assert_eq!(def.id, ids[k], "{m:?}");
+    }
+}
+
+#[test]
 fn crc8_sae_j1850_known_vectors() {
     assert_eq!(crc8_sae_j1850(*b"123456789"), 0x4B);
     // AUTOSAR SWS CRC Library, Crc_CalculateCRC8 examples.
@@ -653,7 +666,10 @@ fn initialising_sends_not_available_markers() {
     assert!(r.heading_deg.is_nan() && r.slip_deg.is_none());
     assert!(r.sigma_heading_deg.is_nan());
     // PosLocalX raw = -2^31 (0x80000000, Intel) in bytes 2-5.
-    assert_eq!(frames[1].data[2..6], [0x00, 0x00, 0x00, 0x80]);
+    assert_eq!(
+        frames[NavMessage::PositionX.index()].data[2..6],
+        [0x00, 0x00, 0x00, 0x80]
+    );
 }
 
 #[test]
@@ -702,13 +718,14 @@ fn the_consumer_detects_corrupt_stale_and_lost_frames() {
     assert_eq!(dec.counters().stale, NAV_FRAMES as u64);
     // A flipped bit: CRC error, the cycle does not complete.
     let mut second = enc.encode(&out, &c, "lstm");
-    second[4].data[3] ^= 0x10;
+    second[NavMessage::Velocity.index()].data[3] ^= 0x10;
     push_all(&mut dec, &second);
     assert_eq!(dec.counters().crc_errors, 1);
     // A frame copied to another ID fails too (the ID is in the CRC).
     let mut third = enc.encode(&out, &c, "lstm");
-    third[5].id = third[6].id;
-    push_all(&mut dec, &third[..6]);
+    let (sigma, att) = (NavMessage::VelocitySigma, NavMessage::Attitude);
+    third[sigma.index()].id = third[att.index()].id;
+    push_all(&mut dec, &third[..att.index()]);
     assert_eq!(dec.counters().crc_errors, 2);
     // Skip one cycle entirely, then the alive counter jumps by 2.
     let _lost = enc.encode(&out, &c, "lstm");
