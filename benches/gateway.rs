@@ -9,7 +9,7 @@ use rinsw::can::codec::nav::NavEncoder;
 use rinsw::can::dbc::Database;
 use rinsw::can::CanFrame;
 use rinsw::daemon::gateway::Gateway;
-use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
+use rinsw::pipeline::{InitMode, InitPose, InputLimits, Pipeline, PipelineConfig};
 use rinsw::replay::{DetectorKind, DetectorSpec};
 use rinsw::sim::{simulate, urban_drive, ImuErrors};
 use std::hint::black_box;
@@ -32,7 +32,7 @@ fn gateway(db: &Database, kind: DetectorKind) -> Gateway {
         init,
     );
     Gateway::new(
-        ImuAssembler::new(db, &codec).expect("assembler"),
+        ImuAssembler::new(db, &codec, InputLimits::default().range()).expect("assembler"),
         pipeline,
         NavEncoder::new(db, NavEncoderConfig::default()).expect("encoder"),
         1,

@@ -8,6 +8,7 @@ use crate::can::dbc::Database;
 use crate::can::log::{self, Iface, LogRecord, Pace, Policy};
 use crate::can::{socket, CanFrame};
 use crate::daemon::child::DaemonChild;
+use crate::pipeline::InputLimits;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use serde::Serialize;
@@ -121,7 +122,7 @@ pub struct Latency {
 /// output cycle of the same sample time (time stamp of the cycle's last frame), from one capture
 /// of both directions.
 pub fn latencies(frames: &[(f64, CanFrame)], db: &Database) -> Result<Latency> {
-    let mut asm = ImuAssembler::new(db, &CodecConfig::default())?;
+    let mut asm = ImuAssembler::new(db, &CodecConfig::default(), InputLimits::default().range())?;
     let mut dec = NavDecoder::new(db)?;
     let tick = |t: f64| (t * 1e4).round() as i64;
     let mut sent: HashMap<i64, f64> = HashMap::new();
@@ -285,9 +286,10 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
         bail!("the daemon did not open {ifname} within 120 s:\n{text}");
     }
 
-    let mut ids: Vec<(u32, bool)> = ImuAssembler::new(&db, &CodecConfig::default())?
-        .input_ids()
-        .collect();
+    let mut ids: Vec<(u32, bool)> =
+        ImuAssembler::new(&db, &CodecConfig::default(), InputLimits::default().range())?
+            .input_ids()
+            .collect();
     ids.extend(
         crate::can::codec::nav::NavEncoder::new(&db, Default::default())?
             .ids()

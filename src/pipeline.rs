@@ -15,7 +15,7 @@
 
 use crate::detector::{Detector, Thresholds};
 use crate::nav::iekf::{Cov, ErrVec, FilterConfig, Iekf, ImuInput, NavState};
-use crate::nav::imu::{ImuSample, MotionFlags};
+use crate::nav::imu::{ImuRange, ImuSample, MotionFlags};
 use crate::nav::init::{Alignment, InitConfig};
 use crate::nav::still::{RestSignature, StillWindow, StopFinder};
 use crate::output::{Counters, NavOutput, Status};
@@ -47,6 +47,16 @@ impl Default for InputLimits {
             max_acc: 160.0,
             gap_s: 0.05,
             max_gap_s: 10.0,
+        }
+    }
+}
+
+impl InputLimits {
+    /// The accepted |ω| and |a|, which the CAN decoder applies too.
+    pub fn range(&self) -> ImuRange {
+        ImuRange {
+            max_gyro: self.max_gyro,
+            max_acc: self.max_acc,
         }
     }
 }

@@ -13,6 +13,7 @@ use rinsw::nav::iekf::{ErrVec, NavState};
 use rinsw::nav::imu::{ImuSample, MotionFlags};
 use rinsw::nav::lie::Se23;
 use rinsw::output::{Counters, NavOutput, Status};
+use rinsw::pipeline::InputLimits;
 
 mod alloc_counter;
 use alloc_counter::allocations;
@@ -22,7 +23,7 @@ fn codecs_do_not_allocate_per_frame() {
     let db = Database::builtin().expect("built-in DBC");
     let cfg = CodecConfig::default();
     let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
-    let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
+    let mut asm = ImuAssembler::new(&db, &cfg, InputLimits::default().range()).expect("assembler");
     let mut nav_enc = NavEncoder::new(&db, NavEncoderConfig::default()).expect("encoder");
     let mut nav_dec = NavDecoder::new(&db).expect("decoder");
     let mut decoded = Vec::with_capacity(64);

@@ -13,6 +13,7 @@ use rinsw::can::codec::imu_encoder::ImuEncoder;
 use rinsw::can::dbc::Database;
 use rinsw::can::log::{self, Iface, LogReader, LogRecord, Policy};
 use rinsw::dataset;
+use rinsw::pipeline::InputLimits;
 use std::path::{Path, PathBuf};
 
 fn data() -> Option<PathBuf> {
@@ -49,7 +50,7 @@ fn a_kitti_drive_round_trips_through_can_frames_and_a_log() {
     for r in &merged {
         log::write_record(&mut text, r).expect("writes");
     }
-    let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
+    let mut asm = ImuAssembler::new(&db, &cfg, InputLimits::default().range()).expect("assembler");
     let mut out = Vec::new();
     for r in LogReader::new(text.as_slice(), "merged.log", Policy::Strict) {
         let r = r.expect("parses");

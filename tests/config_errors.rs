@@ -45,6 +45,17 @@ impl Drop for TempFile {
 }
 
 #[test]
+fn a_moved_key_names_its_new_place() {
+    let m = msg("[can]\nmax_gyro = 35.0\n");
+    assert_eq!(
+        m,
+        "config: can.max_gyro: moved to 'pipeline.limits.max_gyro' (one range for the CAN decoder and the pipeline), at <string>:2"
+    );
+    let m = env_err(&[("RINSW_CAN__MAX_ACC", "160")]);
+    assert!(m.contains("moved to 'pipeline.limits.max_acc'"), "{m}");
+}
+
+#[test]
 fn unknown_key_names_it_and_suggests_the_nearest() {
     let m = msg("[detecter]\nmodel = \"x.safetensors\"\n");
     assert_eq!(

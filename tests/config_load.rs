@@ -214,7 +214,7 @@ fn example_configs_load_and_map_their_imu() {
             .expect("an example names its IMU's DBC");
         let db = rinsw::can::dbc::Database::load(&root.join(dbc)).expect("its DBC loads");
         assert!(db.warnings.is_empty(), "{}: {:?}", p.display(), db.warnings);
-        rinsw::can::codec::assembler::ImuAssembler::new(&db, &c.can)
+        rinsw::can::codec::assembler::ImuAssembler::new(&db, &c.can, c.pipeline.limits.range())
             .expect("the mapping fits the DBC");
         rinsw::can::codec::imu_encoder::ImuEncoder::new(&db, &c.can).expect("and encodes");
         n += 1;

@@ -12,7 +12,7 @@ use rinsw::can::log::{write_all, Iface, LogReader, Policy};
 use rinsw::config::Config;
 use rinsw::daemon::run::{run, Endpoint, Pace};
 use rinsw::output::Status;
-use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
+use rinsw::pipeline::{InitMode, InitPose, InputLimits, Pipeline, PipelineConfig};
 use std::path::PathBuf;
 
 fn drive() -> Option<PathBuf> {
@@ -70,7 +70,8 @@ fn run_from_a_log_equals_the_offline_pipeline() {
     );
 
     // The offline pipeline on the same (quantised) samples, same configuration.
-    let mut asm = ImuAssembler::new(&db, &codec).expect("assembler");
+    let mut asm =
+        ImuAssembler::new(&db, &codec, InputLimits::default().range()).expect("assembler");
     let mut reader = LogReader::open(&input, Policy::Strict).expect("log");
     let (det, thresholds) = cfg
         .detector

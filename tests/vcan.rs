@@ -233,7 +233,7 @@ fn offline(records: &[LogRecord], init: InitMode) -> Offline {
 
 /// As [`offline`], with this configuration and input DBC.
 fn offline_with(cfg: &Config, db: &Database, records: &[LogRecord], init: InitMode) -> Offline {
-    let mut asm = ImuAssembler::new(db, &cfg.can).expect("assembler");
+    let mut asm = ImuAssembler::new(db, &cfg.can, cfg.pipeline.limits.range()).expect("assembler");
     let ids: Vec<(u32, bool)> = asm.input_ids().collect();
     let (det, thresholds) = cfg
         .detector

@@ -17,6 +17,13 @@ use toml::de::{DeTable, DeValue};
 /// What the `config` crate calls values that came from the environment.
 const ENV_ORIGIN: &str = "the environment";
 
+/// Keys that moved, and where to: an old file gets an error that names the new key.
+const MOVED: [(&str, &str); 2] = [
+    // One input range for the CAN decoder and the pipeline.
+    ("can.max_gyro", "pipeline.limits.max_gyro"),
+    ("can.max_acc", "pipeline.limits.max_acc"),
+];
+
 pub(super) fn build(
     file: Option<&FileText>,
     env: BTreeMap<String, String>,
@@ -229,11 +236,17 @@ impl Ctx<'_> {
                 return;
             }
         }
-        out.push(Problem {
-            key: path.to_string(),
-            kind: ProblemKind::UnknownKey {
+        let kind = match MOVED.iter().find(|(old, _)| *old == path) {
+            Some((_, new)) => ProblemKind::Invalid(format!(
+                "moved to '{new}' (one range for the CAN decoder and the pipeline)"
+            )),
+            None => ProblemKind::UnknownKey {
                 suggestion: suggest(path, &self.known),
             },
+        };
+        out.push(Problem {
+            key: path.to_string(),
+            kind,
             origin: self.origin(path),
         });
     }

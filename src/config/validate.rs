@@ -251,8 +251,6 @@ fn can(v: &mut Checks, c: &CodecConfig) {
         v.name("can.time.signal", signal);
         v.positive("can.time.scale", *scale, "seconds per DBC unit");
     }
-    v.positive("can.max_gyro", c.max_gyro, "rad/s");
-    v.positive("can.max_acc", c.max_acc, "m/s²");
     v.positive("can.clock_reset_s", c.clock_reset_s, "seconds");
     v.positive("can.clock_reset_gap_s", c.clock_reset_gap_s, "seconds");
 }

@@ -80,7 +80,7 @@ pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
     log_warnings(&db_in);
     let db_out = Database::load_or_builtin(cfg.daemon.output_dbc.as_deref())?;
     log_warnings(&db_out);
-    let assembler = ImuAssembler::new(&db_in, &cfg.can)?;
+    let assembler = ImuAssembler::new(&db_in, &cfg.can, cfg.pipeline.limits.range())?;
     let encoder = NavEncoder::new(&db_out, cfg.can_output)?;
     let (detector, thresholds) = cfg.detector.spec().build(None, cfg.pipeline.thresholds)?;
     let pcfg = crate::pipeline::PipelineConfig {

@@ -35,6 +35,16 @@ impl ImuSample {
     }
 }
 
+/// The largest |ω| and |a| per axis a sample may carry: beyond them the sensor saturated or the
+/// value is garbage. One range, `[pipeline.limits]`, for the CAN decoder and the pipeline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuRange {
+    /// rad/s.
+    pub max_gyro: f64,
+    /// m/s².
+    pub max_acc: f64,
+}
+
 /// The four motion profiles z_n of the paper (eq:z): zero velocity, zero angular velocity,
 /// zero lateral velocity, zero vertical velocity.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash)]

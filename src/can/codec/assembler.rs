@@ -6,7 +6,7 @@
 use super::config::{find, CodecConfig, CodecError, TimeSource};
 use crate::can::dbc::{Database, Raw, SignalDef, ValueKind};
 use crate::can::{id_hex, CanFrame};
-use crate::nav::imu::ImuSample;
+use crate::nav::imu::{ImuRange, ImuSample};
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::collections::HashSet;
@@ -86,7 +86,6 @@ pub(super) struct Channel {
     pub(super) sig: SignalDef,
     /// sign × scale.
     pub(super) gain: f64,
-    pub(super) limit: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -133,11 +132,11 @@ const EMPTY: Slot = Slot {
 pub struct ImuAssembler {
     db: Arc<str>,
     known: HashSet<(u32, bool)>,
-    pub(super) parts: Vec<Part>,
-    pub(super) channels: Vec<Channel>,
-    pub(super) time: Option<TimeChannel>,
+    parts: Vec<Part>,
+    channels: Vec<Channel>,
+    time: Option<TimeChannel>,
     /// 2^bits of the group counter; `None` groups by arrival.
-    pub(super) modulus: Option<u64>,
+    modulus: Option<u64>,
     full: u8,
     slots: [Slot; SLOTS],
     seq: u64,
@@ -147,14 +146,29 @@ pub struct ImuAssembler {
     time_epoch: u64,
     time_offset: f64,
     cfg: CodecConfig,
+    range: ImuRange,
+    /// Largest accepted |value| of each channel (gyro x, y, z, then acc x, y, z).
+    limit: [f64; CHANNELS],
     counters: AssemblerCounters,
 }
 
-impl ImuAssembler {
-    pub fn new(db: &Database, cfg: &CodecConfig) -> Result<Self, CodecError> {
+/// The input messages and signals a configuration names, resolved against the DBC: what the
+/// assembler reads and the encoder writes.
+#[derive(Debug, Clone)]
+pub(super) struct Inputs {
+    pub(super) parts: Vec<Part>,
+    /// Gyro x, y, z, then acc x, y, z.
+    pub(super) channels: Vec<Channel>,
+    pub(super) time: Option<TimeChannel>,
+    /// 2^bits of the group counter; `None` groups by arrival.
+    pub(super) modulus: Option<u64>,
+}
+
+impl Inputs {
+    pub(super) fn new(db: &Database, cfg: &CodecConfig) -> Result<Self, CodecError> {
         let mut parts: Vec<Part> = Vec::new();
         let mut channels = Vec::new();
-        for (axes, limit) in [(&cfg.gyro, cfg.max_gyro), (&cfg.acc, cfg.max_acc)] {
+        for axes in [&cfg.gyro, &cfg.acc] {
             for a in [&axes.x, &axes.y, &axes.z] {
                 if a.sign != 1 && a.sign != -1 {
                     return Err(CodecError::Invalid(format!(
@@ -174,7 +188,6 @@ impl ImuAssembler {
                     part,
                     sig,
                     gain: a.sign as f64 * a.scale,
-                    limit,
                 });
             }
         }
@@ -214,11 +227,30 @@ impl ImuAssembler {
                 Some(1u64 << bits)
             }
         };
-        if !(cfg.max_gyro > 0.0 && cfg.max_acc > 0.0) {
+        Ok(Self {
+            parts,
+            channels,
+            time,
+            modulus,
+        })
+    }
+}
+
+impl ImuAssembler {
+    /// An assembler for the input messages `cfg` names in `db`, rejecting values beyond `range`.
+    pub fn new(db: &Database, cfg: &CodecConfig, range: ImuRange) -> Result<Self, CodecError> {
+        if !(range.max_gyro > 0.0 && range.max_acc > 0.0) {
             return Err(CodecError::Invalid(
                 "max_gyro and max_acc must be > 0".into(),
             ));
         }
+        let Inputs {
+            parts,
+            channels,
+            time,
+            modulus,
+        } = Inputs::new(db, cfg)?;
+        let (g, a) = (range.max_gyro, range.max_acc);
         Ok(Self {
             db: db.source.clone(),
             known: db.messages.iter().map(|m| (m.id, m.extended)).collect(),
@@ -235,6 +267,8 @@ impl ImuAssembler {
             time_epoch: 0,
             time_offset: 0.0,
             cfg: cfg.clone(),
+            range,
+            limit: [g, g, g, a, a, a],
             counters: AssemblerCounters::default(),
         })
     }
@@ -281,7 +315,7 @@ impl ImuAssembler {
             ),
             Rejection::OutOfRange { counter } => format!(
                 "sample {counter}: value beyond the limits (|ω| ≤ {} rad/s, |a| ≤ {} m/s²) or saturated, rejected ({} so far)",
-                self.cfg.max_gyro, self.cfg.max_acc, c.rejected_range
+                self.range.max_gyro, self.range.max_acc, c.rejected_range
             ),
             Rejection::TimeNotIncreasing { t, prev } => format!(
                 "sample time {t:.4} s not after {prev:.4} s, rejected ({} so far)",
@@ -425,7 +459,8 @@ impl ImuAssembler {
             let v = ch.sig.physical(raw) * ch.gain;
             if !v.is_finite() {
                 worst(Poison::NonFinite);
-            } else if v.abs() > ch.limit || (self.cfg.reject_saturated && at_extreme(&ch.sig, raw))
+            } else if v.abs() > self.limit[ci]
+                || (self.cfg.reject_saturated && at_extreme(&ch.sig, raw))
             {
                 worst(Poison::Range);
             }

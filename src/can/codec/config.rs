@@ -74,10 +74,6 @@ pub struct CodecConfig {
     pub counter: String,
     pub gyro: Axes,
     pub acc: Axes,
-    /// Largest accepted |ω| per axis, rad/s.
-    pub max_gyro: f64,
-    /// Largest accepted |a| per axis, m/s².
-    pub max_acc: f64,
     /// Reject integer values at the extremes of their raw range (a saturated sensor).
     pub reject_saturated: bool,
     /// A time going back by more than this is an IMU clock restart, not a late frame, s.
@@ -110,8 +106,6 @@ impl Default for CodecConfig {
                 y: AxisMap::new("Acceleration", "accY", 1.0),
                 z: AxisMap::new("Acceleration", "accZ", 1.0),
             },
-            max_gyro: 35.0,
-            max_acc: 160.0,
             reject_saturated: true,
             clock_reset_s: 1.0,
             clock_reset_gap_s: 60.0,

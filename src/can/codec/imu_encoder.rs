@@ -2,7 +2,7 @@
 //! [`ImuAssembler`](super::assembler::ImuAssembler) for the same configuration, for
 //! `rinsw encode`, the demo and the tests.
 
-use super::assembler::{Channel, ImuAssembler, Part, TimeChannel};
+use super::assembler::{Channel, Inputs, Part, TimeChannel};
 use super::config::{CodecConfig, CodecError};
 use crate::can::dbc::{Database, EncodeError, Raw, Saturation};
 use crate::can::log::{Iface, LogRecord};
@@ -36,7 +36,7 @@ pub struct ImuEncoder {
 
 impl ImuEncoder {
     pub fn new(db: &Database, cfg: &CodecConfig) -> Result<Self, CodecError> {
-        let a = ImuAssembler::new(db, cfg)?;
+        let a = Inputs::new(db, cfg)?;
         let mut order: Vec<usize> = (0..a.parts.len()).collect();
         if let Some(tc) = &a.time {
             order.sort_by_key(|k| *k != tc.part);

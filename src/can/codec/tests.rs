@@ -6,9 +6,10 @@ use crate::can::dbc::Database;
 use crate::can::CanFrame;
 use crate::detector::Scores;
 use crate::nav::iekf::{ErrVec, NavState};
-use crate::nav::imu::{ImuSample, MotionFlags};
+use crate::nav::imu::{ImuRange, ImuSample, MotionFlags};
 use crate::nav::lie::Se23;
 use crate::output::{Counters, NavOutput, Status};
+use crate::pipeline::InputLimits;
 use nalgebra::Rotation3;
 use nalgebra::Vector3;
 use proptest::prelude::*;
@@ -32,7 +33,7 @@ fn pair() -> (ImuEncoder, ImuAssembler) {
     let cfg = CodecConfig::default();
     (
         ImuEncoder::new(&db, &cfg).expect("encoder"),
-        ImuAssembler::new(&db, &cfg).expect("assembler"),
+        ImuAssembler::new(&db, &cfg, InputLimits::default().range()).expect("assembler"),
     )
 }
 
@@ -264,16 +265,17 @@ fn out_of_range_and_saturated_values_are_rejected() {
     // 40 rad/s does not fit 1/16 deg/s int16: it saturates and the assembler rejects it.
     let mut s = sample(0);
     s.gyro.z = 40.0;
-    let mut asm = ImuAssembler::new(&db, &CodecConfig::default()).expect("assembler");
+    let mut asm = ImuAssembler::new(&db, &CodecConfig::default(), InputLimits::default().range())
+        .expect("assembler");
     let out = samples_of(&mut asm, &frames_of(&mut enc, &s));
     assert!(out.is_empty());
     assert_eq!(asm.counters().rejected_range, 1);
     // A tighter configured limit.
-    let cfg = CodecConfig {
+    let range = ImuRange {
         max_acc: 5.0,
-        ..CodecConfig::default()
+        ..InputLimits::default().range()
     };
-    let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
+    let mut asm = ImuAssembler::new(&db, &CodecConfig::default(), range).expect("assembler");
     let frames = frames_of(&mut enc, &sample(1));
     let (last, rest) = frames.split_last().expect("frames");
     for f in rest {
@@ -351,7 +353,7 @@ fn another_imus_dbc_plugs_in_through_the_config_and_nan_is_never_emitted() {
     let db = Database::parse(FLOAT_IMU, "float_imu.dbc").expect("parses");
     let cfg = float_cfg();
     let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
-    let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
+    let mut asm = ImuAssembler::new(&db, &cfg, InputLimits::default().range()).expect("assembler");
     let s = float_sample();
     let out = samples_of(&mut asm, &frames_of(&mut enc, &s));
     assert_eq!(out.len(), 1);
@@ -395,7 +397,7 @@ fn can_fd_input_messages_encode_and_assemble() {
     assert!(db.warnings.is_empty(), "{:?}", db.warnings);
     let cfg = float_cfg();
     let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
-    let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
+    let mut asm = ImuAssembler::new(&db, &cfg, InputLimits::default().range()).expect("assembler");
     let s = float_sample();
     let frames = frames_of(&mut enc, &s);
     let gyro = frames.iter().find(|f| f.id == 256).expect("gyro frame");
@@ -457,7 +459,8 @@ fn a_config_may_name_signals_by_their_long_or_short_names() {
         cfg.gyro.x.signal = signal.into();
         cfg.gyro.y.message = message.into();
         let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
-        let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
+        let mut asm =
+            ImuAssembler::new(&db, &cfg, InputLimits::default().range()).expect("assembler");
         let out = samples_of(&mut asm, &frames_of(&mut enc, &s));
         assert_eq!(out.len(), 1, "{message}.{signal}");
         assert_eq!(out[0].gyro, s.gyro);
@@ -472,7 +475,7 @@ fn receive_time_stamps_when_the_dbc_has_no_time() {
         ..CodecConfig::default()
     };
     let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
-    let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
+    let mut asm = ImuAssembler::new(&db, &cfg, InputLimits::default().range()).expect("assembler");
     let f = frames_of(&mut enc, &sample(0));
     assert_eq!(f.len(), 2, "SampleTime is no longer an input message");
     assert_eq!(asm.push(&f[1], 7.25), Outcome::Pending);
@@ -487,18 +490,18 @@ fn config_errors_name_what_to_fix() {
     let db = db();
     let mut cfg = CodecConfig::default();
     cfg.gyro.x.message = "RateOfTurm".into();
-    let e = ImuAssembler::new(&db, &cfg).expect_err("bad name");
+    let e = ImuAssembler::new(&db, &cfg, InputLimits::default().range()).expect_err("bad name");
     assert_eq!(
         e.to_string(),
         "codec config: message 'RateOfTurm' is not in dbc/rinsw.dbc (did you mean 'RateOfTurn'?)"
     );
     let mut cfg = CodecConfig::default();
     cfg.acc.z.signal = "accz".into();
-    let e = ImuAssembler::new(&db, &cfg).expect_err("bad name");
+    let e = ImuAssembler::new(&db, &cfg, InputLimits::default().range()).expect_err("bad name");
     assert!(e.to_string().contains("did you mean 'accZ'"), "{e}");
     let mut cfg = CodecConfig::default();
     cfg.acc.z.sign = 2;
-    assert!(ImuAssembler::new(&db, &cfg).is_err());
+    assert!(ImuAssembler::new(&db, &cfg, InputLimits::default().range()).is_err());
     // serde: defaults round-trip, unknown keys are refused.
     let json = serde_json::to_string(&CodecConfig::default()).expect("serialises");
     let back: CodecConfig = serde_json::from_str(&json).expect("parses");
@@ -506,9 +509,11 @@ fn config_errors_name_what_to_fix() {
     let e = serde_json::from_str::<CodecConfig>(r#"{"max_gyroo": 3}"#).expect_err("unknown");
     assert!(e.to_string().contains("max_gyroo"), "{e}");
     let partial: CodecConfig =
-        serde_json::from_str(r#"{"time": {"source": "receive"}, "max_acc": 50}"#).expect("ok");
+        serde_json::from_str(r#"{"time": {"source": "receive"}, "late_window": 50}"#).expect("ok");
     assert_eq!(partial.time, TimeSource::Receive);
-    assert_eq!(partial.max_acc, 50.0);
+    assert_eq!(partial.late_window, 50);
+    let e = serde_json::from_str::<CodecConfig>(r#"{"max_acc": 50}"#).expect_err("moved");
+    assert!(e.to_string().contains("max_acc"), "{e}");
 }
 
 /// A running output whose vehicle has attitude (0.02, −0.05, 0.3) rad and vehicle-frame
