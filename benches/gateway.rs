@@ -2,12 +2,15 @@
 //! IEKF, ten output frames encoded (`Gateway::on_frame`, no I/O). One rayon thread.
 
 use criterion::Criterion;
-use rinsw::can::codec::{CodecConfig, ImuAssembler, ImuEncoder, NavEncoder, NavEncoderConfig};
+use rinsw::can::codec::assembler::ImuAssembler;
+use rinsw::can::codec::config::{CodecConfig, NavEncoderConfig};
+use rinsw::can::codec::imu_encoder::ImuEncoder;
+use rinsw::can::codec::nav::NavEncoder;
 use rinsw::can::dbc::Database;
-use rinsw::can::{CanFrame, RINSW_DBC};
+use rinsw::can::CanFrame;
 use rinsw::daemon::gateway::Gateway;
 use rinsw::detector::spec::{DetectorKind, DetectorSpec};
-use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
+use rinsw::pipeline::{InitMode, InitPose, InputLimits, Pipeline, PipelineConfig};
 use rinsw::sim::{simulate, urban_drive, ImuErrors};
 use std::hint::black_box;
 
@@ -29,7 +32,7 @@ fn gateway(db: &Database, kind: DetectorKind) -> Gateway {
         init,
     );
     Gateway::new(
-        ImuAssembler::new(db, &codec).expect("assembler"),
+        ImuAssembler::new(db, &codec, InputLimits::default().range()).expect("assembler"),
         pipeline,
         NavEncoder::new(db, NavEncoderConfig::default()).expect("encoder"),
         1,
@@ -37,7 +40,7 @@ fn gateway(db: &Database, kind: DetectorKind) -> Gateway {
 }
 
 fn bench(c: &mut Criterion) {
-    let db = Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc");
+    let db = Database::builtin().expect("dbc");
     let drive = simulate(
         &urban_drive(600.0, 1).expect("scenario"),
         100.0,
@@ -57,7 +60,7 @@ fn bench(c: &mut Criterion) {
         c.bench_function(
             &format!(
                 "gateway/{kind:?}: 3 frames in, pipeline, {} frames out, per sample",
-                rinsw::can::codec::NAV_FRAMES
+                rinsw::can::codec::nav::NAV_FRAMES
             ),
             |b| {
                 b.iter(|| {

@@ -13,7 +13,7 @@
 //! are counted and reported on stderr, never guessed at. CAN FD frames decode like classical
 //! ones.
 
-use crate::can::codec::ImuEncoder;
+use crate::can::codec::imu_encoder::ImuEncoder;
 use crate::can::dbc::{Database, Decoded, FrameError, MessageDef};
 use crate::can::log::{self, Iface, LogReader, LogRecord, Policy};
 use crate::can::{id_hex, CanFrame};
@@ -74,11 +74,9 @@ pub struct DecodeArgs {
 /// Warnings printed in full up to this many; the rest are counted.
 const MAX_WARNINGS_SHOWN: usize = 20;
 
+/// The DBC at `path` or the built-in one, with what loading it left out on stderr.
 fn load_dbc(path: Option<&Path>) -> Result<Database> {
-    let db = match path {
-        Some(p) => Database::load(p)?,
-        None => Database::rinsw()?,
-    };
+    let db = Database::load_or_builtin(path)?;
     if !db.warnings.is_empty() {
         eprintln!(
             "{}: {} warning(s) while loading:",
@@ -110,7 +108,8 @@ pub fn encode_cmd(a: EncodeArgs) -> Result<()> {
     let iface = Iface::new(&a.iface)
         .with_context(|| format!("interface name '{}': 1-15 printable characters", a.iface))?;
     let mut enc = ImuEncoder::new(&db, &codec)?;
-    let imu = log::imu_records(&mut enc, &seq.imu, iface)
+    let imu = enc
+        .log_records(&seq.imu, iface)
         .with_context(|| format!("{}: encoding the IMU samples", seq.name))?;
     let n_imu = imu.len();
     let records = match &a.merge {
@@ -316,12 +315,13 @@ fn frame_id(f: &CanFrame) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::can::codec::{NavEncoder, NavEncoderConfig};
+    use crate::can::codec::config::NavEncoderConfig;
+    use crate::can::codec::nav::NavEncoder;
 
     /// CSV values: exact integers where nothing is scaled (enumerations too), plain decimals otherwise.
     #[test]
     fn csv_values_follow_the_convention() {
-        let db = Database::rinsw().expect("built-in DBC");
+        let db = Database::builtin().expect("built-in DBC");
         let m = db.message_by_name("NavStatus").expect("NavStatus");
         let mut data = vec![0u8; 8];
         let sig = |n: &str| m.signal(n).expect("signal");

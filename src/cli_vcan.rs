@@ -1,11 +1,14 @@
 //! `rinsw play` (a candump log onto a SocketCAN interface, with its timing) and
 //! `rinsw bench-latency` (CAN in → CAN out latency of the daemon on a live interface).
 
-use crate::can::codec::{CodecConfig, ImuAssembler, NavDecoder, Outcome, NAV_FRAMES};
+use crate::can::codec::assembler::{ImuAssembler, Outcome};
+use crate::can::codec::config::CodecConfig;
+use crate::can::codec::nav::{NavDecoder, NAV_FRAMES};
 use crate::can::dbc::Database;
 use crate::can::log::{self, Iface, LogRecord, Pace, Policy};
-use crate::can::{socket, CanFrame, RINSW_DBC};
+use crate::can::{socket, CanFrame};
 use crate::daemon::child::DaemonChild;
+use crate::pipeline::InputLimits;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use serde::Serialize;
@@ -119,7 +122,7 @@ pub struct Latency {
 /// output cycle of the same sample time (time stamp of the cycle's last frame), from one capture
 /// of both directions.
 pub fn latencies(frames: &[(f64, CanFrame)], db: &Database) -> Result<Latency> {
-    let mut asm = ImuAssembler::new(db, &CodecConfig::default())?;
+    let mut asm = ImuAssembler::new(db, &CodecConfig::default(), InputLimits::default().range())?;
     let mut dec = NavDecoder::new(db)?;
     let tick = |t: f64| (t * 1e4).round() as i64;
     let mut sent: HashMap<i64, f64> = HashMap::new();
@@ -255,15 +258,15 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
     if !(a.seconds > 0.0 && a.seconds <= 3600.0) {
         bail!("--seconds must be in (0, 3600], got {}", a.seconds);
     }
-    let db = Database::parse(RINSW_DBC, "dbc/rinsw.dbc (built in)")?;
+    let db = Database::builtin()?;
 
     // Traffic: a simulated drive that starts with a stop (the daemon initialises on it).
     let scenario = crate::sim::urban_drive(a.seconds.max(20.0), 7)?;
     let drive = crate::sim::simulate(&scenario, 100.0, &crate::sim::ImuErrors::mti300(), 7)?;
-    let mut enc = crate::can::codec::ImuEncoder::new(&db, &CodecConfig::default())?;
+    let mut enc = crate::can::codec::imu_encoder::ImuEncoder::new(&db, &CodecConfig::default())?;
     let iface = Iface::new("can0").context("interface name")?;
     let n = ((a.seconds * 100.0) as usize).min(drive.imu.len());
-    let records: Vec<LogRecord> = log::imu_records(&mut enc, &drive.imu[..n], iface)?;
+    let records: Vec<LogRecord> = enc.log_records(&drive.imu[..n], iface)?;
 
     let dir = std::env::temp_dir().join(format!("rinsw-bench-latency-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -283,11 +286,12 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
         bail!("the daemon did not open {ifname} within 120 s:\n{text}");
     }
 
-    let mut ids: Vec<(u32, bool)> = ImuAssembler::new(&db, &CodecConfig::default())?
-        .input_ids()
-        .collect();
+    let mut ids: Vec<(u32, bool)> =
+        ImuAssembler::new(&db, &CodecConfig::default(), InputLimits::default().range())?
+            .input_ids()
+            .collect();
     ids.extend(
-        crate::can::codec::NavEncoder::new(&db, Default::default())?
+        crate::can::codec::nav::NavEncoder::new(&db, Default::default())?
             .ids()
             .iter()
             .map(|&id| (id, false)),
@@ -344,7 +348,8 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::can::codec::{ImuEncoder, NavEncoder};
+    use crate::can::codec::imu_encoder::ImuEncoder;
+    use crate::can::codec::nav::NavEncoder;
     use crate::nav::imu::ImuSample;
     use crate::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
     use nalgebra::Vector3;
@@ -352,7 +357,7 @@ mod tests {
     /// Input groups and their output cycles, interleaved as on a bus, with known delays.
     #[test]
     fn latencies_pair_samples_with_their_output_cycle() {
-        let db = Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc");
+        let db = Database::builtin().expect("dbc");
         let mut enc = ImuEncoder::new(&db, &CodecConfig::default()).expect("encoder");
         let mut nav = NavEncoder::new(&db, Default::default()).expect("nav encoder");
         let mut pipeline = Pipeline::new(
@@ -426,13 +431,13 @@ mod tests {
 
     #[test]
     fn the_completing_frame_is_the_last_of_each_sample() {
-        let db = Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc");
+        let db = Database::builtin().expect("dbc");
         let mut enc = ImuEncoder::new(&db, &CodecConfig::default()).expect("encoder");
         let samples: Vec<ImuSample> = (0..5)
             .map(|k| ImuSample::new(0.01 * k as f64, Vector3::zeros(), Vector3::z() * 9.8))
             .collect();
         let iface = Iface::new("can0").expect("iface");
-        let records = log::imu_records(&mut enc, &samples, iface).expect("records");
+        let records = enc.log_records(&samples, iface).expect("records");
         let last = records.last().expect("frames").frame;
         assert!(records.len() > samples.len(), "several frames per sample");
         assert_eq!(completing_id(&records), Some((last.id, last.extended)));

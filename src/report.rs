@@ -6,7 +6,7 @@ use crate::dataset::Sequence;
 use crate::eval::slip::SlipScore;
 use crate::eval::{self, Metrics};
 use crate::nav::iekf::MOUNT;
-use crate::pipeline::{NavOutput, Status};
+use crate::output::{NavOutput, Status};
 use crate::detector::spec::DetectorKind;
 use crate::replay::{InitChoice, Method, Run};
 use serde::Serialize;

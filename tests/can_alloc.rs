@@ -3,26 +3,28 @@
 //! is its own test binary with a single test, so nothing else allocates meanwhile.
 
 use nalgebra::Vector3;
-use rinsw::can::codec::{
-    CodecConfig, ImuAssembler, ImuEncoder, NavDecoder, NavEncoder, NavEncoderConfig, Outcome,
-};
+use rinsw::can::codec::assembler::{ImuAssembler, Outcome};
+use rinsw::can::codec::config::{CodecConfig, NavEncoderConfig};
+use rinsw::can::codec::imu_encoder::ImuEncoder;
+use rinsw::can::codec::nav::{NavDecoder, NavEncoder};
 use rinsw::can::dbc::Database;
 use rinsw::detector::spec::DetectorKind;
 use rinsw::detector::Scores;
 use rinsw::nav::iekf::{ErrVec, NavState};
 use rinsw::nav::imu::{ImuSample, MotionFlags};
 use rinsw::nav::lie::Se23;
-use rinsw::pipeline::{Counters, NavOutput, Status};
+use rinsw::output::{Counters, NavOutput, Status};
+use rinsw::pipeline::InputLimits;
 
 mod alloc_counter;
 use alloc_counter::allocations;
 
 #[test]
 fn codecs_do_not_allocate_per_frame() {
-    let db = Database::rinsw().expect("built-in DBC");
+    let db = Database::builtin().expect("built-in DBC");
     let cfg = CodecConfig::default();
     let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
-    let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
+    let mut asm = ImuAssembler::new(&db, &cfg, InputLimits::default().range()).expect("assembler");
     let mut nav_enc = NavEncoder::new(&db, NavEncoderConfig::default()).expect("encoder");
     let mut nav_dec = NavDecoder::new(&db).expect("decoder");
     let mut decoded = Vec::with_capacity(64);
@@ -85,6 +87,6 @@ fn codecs_do_not_allocate_per_frame() {
         allocs,
         0,
         "{allocs} allocations in 1000 cycles (3 IMU + 1 other + {} output frames each)",
-        rinsw::can::codec::NAV_FRAMES
+        rinsw::can::codec::nav::NAV_FRAMES
     );
 }

@@ -7,10 +7,13 @@
 mod fd_imu;
 mod shared_data;
 
-use rinsw::can::codec::{CodecConfig, ImuAssembler, ImuEncoder, Outcome};
+use rinsw::can::codec::assembler::{ImuAssembler, Outcome};
+use rinsw::can::codec::config::CodecConfig;
+use rinsw::can::codec::imu_encoder::ImuEncoder;
 use rinsw::can::dbc::Database;
 use rinsw::can::log::{self, Iface, LogReader, LogRecord, Policy};
 use rinsw::dataset;
+use rinsw::pipeline::InputLimits;
 use std::path::{Path, PathBuf};
 
 fn data() -> Option<PathBuf> {
@@ -21,7 +24,7 @@ fn data() -> Option<PathBuf> {
 fn a_kitti_drive_round_trips_through_can_frames_and_a_log() {
     let Some(d) = data() else { return };
     let seq = dataset::load(&d.join("kitti/2011_09_26_drive_0009")).expect("loads");
-    let db = Database::rinsw().expect("built-in DBC");
+    let db = Database::builtin().expect("built-in DBC");
     let cfg = CodecConfig::default();
     let mut enc = ImuEncoder::new(&db, &cfg).expect("encoder");
     let iface = Iface::new("can0").expect("name");
@@ -47,7 +50,7 @@ fn a_kitti_drive_round_trips_through_can_frames_and_a_log() {
     for r in &merged {
         log::write_record(&mut text, r).expect("writes");
     }
-    let mut asm = ImuAssembler::new(&db, &cfg).expect("assembler");
+    let mut asm = ImuAssembler::new(&db, &cfg, InputLimits::default().range()).expect("assembler");
     let mut out = Vec::new();
     for r in LogReader::new(text.as_slice(), "merged.log", Policy::Strict) {
         let r = r.expect("parses");

@@ -2,7 +2,8 @@
 //! nothing per frame once running (DESIGN: no allocation per sample in the daemon). Counts heap
 //! allocations with a wrapping global allocator; its own test binary with a single test.
 
-use rinsw::can::codec::{CodecConfig, ImuEncoder};
+use rinsw::can::codec::config::CodecConfig;
+use rinsw::can::codec::imu_encoder::ImuEncoder;
 use rinsw::can::dbc::Database;
 use rinsw::config::Config;
 use rinsw::daemon::gateway::Step;
@@ -23,7 +24,7 @@ fn the_running_gateway_does_not_allocate_per_frame() {
     let scenario = rinsw::sim::urban_drive(120.0, 3).expect("scenario");
     let drive =
         rinsw::sim::simulate(&scenario, 100.0, &rinsw::sim::ImuErrors::mti300(), 3).expect("sim");
-    let db = Database::rinsw().expect("dbc");
+    let db = Database::builtin().expect("dbc");
     let mut enc = ImuEncoder::new(&db, &CodecConfig::default()).expect("encoder");
     let frames: Vec<_> = drive
         .imu

@@ -9,7 +9,8 @@ use nalgebra::Vector3;
 use rinsw::dataset::{self, Sequence};
 use rinsw::detector::spec::{DetectorKind, DetectorSpec};
 use rinsw::detector::NoDetector;
-use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig, Status};
+use rinsw::output::Status;
+use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
 use rinsw::replay::{self, InitChoice, Method};
 use rinsw::sim::{self, ImuErrors, ImuModel, Scenario, VibrationSpec};
 

@@ -3,13 +3,16 @@
 //! quantisation (1 mm position). Real drive: KITTI 2011_09_26_drive_0084 (starts stopped, so the
 //! daemon self-initialises as in the vehicle).
 
-use rinsw::can::codec::{CodecConfig, ImuAssembler, ImuEncoder, NavDecoder, Outcome};
+use rinsw::can::codec::assembler::{ImuAssembler, Outcome};
+use rinsw::can::codec::config::CodecConfig;
+use rinsw::can::codec::imu_encoder::ImuEncoder;
+use rinsw::can::codec::nav::NavDecoder;
 use rinsw::can::dbc::Database;
-use rinsw::can::log::{imu_records, write_all, Iface, LogReader, Policy};
-use rinsw::can::RINSW_DBC;
+use rinsw::can::log::{write_all, Iface, LogReader, Policy};
 use rinsw::config::Config;
 use rinsw::daemon::run::{run, Endpoint, Pace};
-use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig, Status};
+use rinsw::output::Status;
+use rinsw::pipeline::{InitMode, InitPose, InputLimits, Pipeline, PipelineConfig};
 use std::path::PathBuf;
 
 fn drive() -> Option<PathBuf> {
@@ -26,14 +29,15 @@ fn tmp(name: &str) -> PathBuf {
 fn run_from_a_log_equals_the_offline_pipeline() {
     let Some(dir) = drive() else { return };
     let seq = rinsw::dataset::load(&dir).expect("drive");
-    let db = Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc");
+    let db = Database::builtin().expect("dbc");
     let codec = CodecConfig::default();
 
     // The drive as IMU frames, like `rinsw encode`.
     let input = tmp("in.log");
     let mut enc = ImuEncoder::new(&db, &codec).expect("encoder");
-    let records =
-        imu_records(&mut enc, &seq.imu, Iface::new("can0").expect("iface")).expect("encode");
+    let records = enc
+        .log_records(&seq.imu, Iface::new("can0").expect("iface"))
+        .expect("encode");
     write_all(&input, &records).expect("write");
 
     // The daemon loop, from and to logs.
@@ -66,7 +70,8 @@ fn run_from_a_log_equals_the_offline_pipeline() {
     );
 
     // The offline pipeline on the same (quantised) samples, same configuration.
-    let mut asm = ImuAssembler::new(&db, &codec).expect("assembler");
+    let mut asm =
+        ImuAssembler::new(&db, &codec, InputLimits::default().range()).expect("assembler");
     let mut reader = LogReader::open(&input, Policy::Strict).expect("log");
     let (det, thresholds) = cfg
         .detector

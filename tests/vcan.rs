@@ -11,16 +11,20 @@
 
 mod fd_imu;
 
-use rinsw::can::codec::{AssemblerCounters, CodecConfig, ImuAssembler, ImuEncoder};
-use rinsw::can::codec::{NavDecoder, NavDecoderCounters, NavRecord, Outcome, NAV_FRAMES};
+use rinsw::can::codec::assembler::Outcome;
+use rinsw::can::codec::assembler::{AssemblerCounters, ImuAssembler};
+use rinsw::can::codec::config::CodecConfig;
+use rinsw::can::codec::imu_encoder::ImuEncoder;
+use rinsw::can::codec::nav::{NavDecoder, NavDecoderCounters, NavRecord, NAV_FRAMES};
 use rinsw::can::dbc::Database;
-use rinsw::can::log::{imu_records, merge, read_all, write_all, Iface, LogRecord, Pace, Policy};
+use rinsw::can::log::{merge, read_all, write_all, Iface, LogRecord, Pace, Policy};
 use rinsw::can::socket::{self, Capture};
-use rinsw::can::{CanFrame, RINSW_DBC};
+use rinsw::can::CanFrame;
 use rinsw::config::Config;
 use rinsw::daemon::child::{DaemonChild, Ended};
 use rinsw::nav::imu::ImuSample;
-use rinsw::pipeline::{Counters, InitMode, InitPose, NavOutput, Pipeline, PipelineConfig, Status};
+use rinsw::output::{Counters, NavOutput, Status};
+use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -71,7 +75,7 @@ fn drive(scenario: &str) -> Option<Drive> {
     };
     let seq = rinsw::dataset::load(&dir).expect("drive");
     let mut enc = ImuEncoder::new(&db(), &CodecConfig::default()).expect("encoder");
-    let frames = imu_records(&mut enc, &seq.imu, iface()).expect("encode");
+    let frames = enc.log_records(&seq.imu, iface()).expect("encode");
     Some(Drive {
         samples: seq.imu,
         frames,
@@ -79,7 +83,7 @@ fn drive(scenario: &str) -> Option<Drive> {
 }
 
 fn db() -> Database {
-    Database::parse(RINSW_DBC, "rinsw.dbc").expect("dbc")
+    Database::builtin().expect("dbc")
 }
 
 fn iface() -> Iface {
@@ -94,7 +98,7 @@ fn tmpdir(scenario: &str) -> PathBuf {
 }
 
 fn output_ids() -> Vec<(u32, bool)> {
-    rinsw::can::codec::NavEncoder::new(&db(), Default::default())
+    rinsw::can::codec::nav::NavEncoder::new(&db(), Default::default())
         .expect("encoder")
         .ids()
         .iter()
@@ -229,7 +233,7 @@ fn offline(records: &[LogRecord], init: InitMode) -> Offline {
 
 /// As [`offline`], with this configuration and input DBC.
 fn offline_with(cfg: &Config, db: &Database, records: &[LogRecord], init: InitMode) -> Offline {
-    let mut asm = ImuAssembler::new(db, &cfg.can).expect("assembler");
+    let mut asm = ImuAssembler::new(db, &cfg.can, cfg.pipeline.limits.range()).expect("assembler");
     let ids: Vec<(u32, bool)> = asm.input_ids().collect();
     let (det, thresholds) = cfg
         .detector

@@ -8,6 +8,7 @@ use super::{
     env_keys, validate, Config, ConfigError, FileText, Origin, Problem, ProblemKind, ENV_PREFIX,
     ENV_SEPARATOR,
 };
+use crate::text::levenshtein;
 use config::{Environment, File, FileFormat, Source, Value, ValueKind};
 use serde_json::Value as Json;
 use std::collections::{BTreeMap, HashMap};
@@ -15,6 +16,13 @@ use toml::de::{DeTable, DeValue};
 
 /// What the `config` crate calls values that came from the environment.
 const ENV_ORIGIN: &str = "the environment";
+
+/// Keys that moved, and where to: an old file gets an error that names the new key.
+const MOVED: [(&str, &str); 2] = [
+    // One input range for the CAN decoder and the pipeline.
+    ("can.max_gyro", "pipeline.limits.max_gyro"),
+    ("can.max_acc", "pipeline.limits.max_acc"),
+];
 
 pub(super) fn build(
     file: Option<&FileText>,
@@ -228,11 +236,17 @@ impl Ctx<'_> {
                 return;
             }
         }
-        out.push(Problem {
-            key: path.to_string(),
-            kind: ProblemKind::UnknownKey {
+        let kind = match MOVED.iter().find(|(old, _)| *old == path) {
+            Some((_, new)) => ProblemKind::Invalid(format!(
+                "moved to '{new}' (one range for the CAN decoder and the pipeline)"
+            )),
+            None => ProblemKind::UnknownKey {
                 suggestion: suggest(path, &self.known),
             },
+        };
+        out.push(Problem {
+            key: path.to_string(),
+            kind,
             origin: self.origin(path),
         });
     }
@@ -565,40 +579,9 @@ fn is_subsequence(a: &str, b: &str) -> bool {
     a.chars().all(|c| rest.any(|d| d == c))
 }
 
-/// Levenshtein distance in characters (insertions, deletions, substitutions).
-pub(crate) fn levenshtein(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut row: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut diag = row[0];
-        row[0] = i + 1;
-        for (j, cb) in b.iter().enumerate() {
-            let above = row[j + 1];
-            row[j + 1] = if ca == *cb {
-                diag
-            } else {
-                1 + diag.min(above).min(row[j])
-            };
-            diag = above;
-        }
-    }
-    row[b.len()]
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn levenshtein_counts_edits() {
-        assert_eq!(levenshtein("", ""), 0);
-        assert_eq!(levenshtein("abc", ""), 3);
-        assert_eq!(levenshtein("", "abc"), 3);
-        assert_eq!(levenshtein("kitten", "sitting"), 3);
-        assert_eq!(levenshtein("detecter", "detector"), 1);
-        assert_eq!(levenshtein("ab", "ba"), 2);
-        assert_eq!(levenshtein("γa", "γb"), 1);
-    }
 
     #[test]
     fn suggests_typos_and_moved_keys_but_not_noise() {

@@ -5,10 +5,12 @@
 //! frame can do wrong (wrong DLC, unknown ID, NaN, out of range, duplicates, time going back)
 //! ends as a counted rejection in the assembler or the pipeline, never as a panic.
 
-use crate::can::codec::{AssemblerCounters, ImuAssembler, NavEncoder, Outcome, NAV_FRAMES};
+use crate::can::codec::assembler::{AssemblerCounters, ImuAssembler, Outcome};
+use crate::can::codec::nav::{NavEncoder, NAV_FRAMES};
 use crate::can::CanFrame;
 use crate::nav::imu::ImuSample;
-use crate::pipeline::{Counters, NavOutput, Pipeline, Status};
+use crate::output::{Counters, NavOutput, Status};
+use crate::pipeline::Pipeline;
 use serde::Serialize;
 
 /// What the gateway has seen, for status logs and the tests.

@@ -19,11 +19,12 @@
 use super::gateway::{Gateway, Step};
 use super::state_writer::StateWriter;
 use super::{notify, state};
-use crate::can::codec::{ImuAssembler, NavEncoder, NAV_FRAMES};
+use crate::can::codec::assembler::ImuAssembler;
+use crate::can::codec::nav::{NavEncoder, NAV_FRAMES};
 use crate::can::dbc::Database;
 use crate::can::log::{write_record, Iface, LogReader, LogRecord, Policy};
 use crate::can::socket;
-use crate::can::{CanFrame, RINSW_DBC};
+use crate::can::CanFrame;
 use crate::config::Config;
 use crate::pipeline::{InitMode, InitPose, Pipeline};
 use anyhow::{Context, Result};
@@ -52,8 +53,8 @@ pub use crate::can::log::Pace;
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Summary {
     pub gateway: super::gateway::GatewayCounters,
-    pub assembler: crate::can::codec::AssemblerCounters,
-    pub pipeline: crate::pipeline::Counters,
+    pub assembler: crate::can::codec::assembler::AssemblerCounters,
+    pub pipeline: crate::output::Counters,
     /// Socket input (zero for a log).
     pub input: InputCounters,
     /// Socket output (zero for a log).
@@ -75,9 +76,11 @@ enum In {
 
 /// Build the gateway from the configuration, warm-started from the state file if there is one.
 pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
-    let db_in = load_dbc(cfg.daemon.input_dbc.as_deref())?;
-    let db_out = load_dbc(cfg.daemon.output_dbc.as_deref())?;
-    let assembler = ImuAssembler::new(&db_in, &cfg.can)?;
+    let db_in = Database::load_or_builtin(cfg.daemon.input_dbc.as_deref())?;
+    log_warnings(&db_in);
+    let db_out = Database::load_or_builtin(cfg.daemon.output_dbc.as_deref())?;
+    log_warnings(&db_out);
+    let assembler = ImuAssembler::new(&db_in, &cfg.can, cfg.pipeline.limits.range())?;
     let encoder = NavEncoder::new(&db_out, cfg.can_output)?;
     let (detector, thresholds) = cfg.detector.spec().build(None, cfg.pipeline.thresholds)?;
     let pcfg = crate::pipeline::PipelineConfig {
@@ -132,15 +135,11 @@ pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
     ))
 }
 
-fn load_dbc(path: Option<&Path>) -> Result<Database> {
-    let db = match path {
-        Some(p) => Database::load(p)?,
-        None => Database::parse(RINSW_DBC, "dbc/rinsw.dbc (built in)")?,
-    };
+/// What loading a DBC left out, in the log.
+fn log_warnings(db: &Database) {
     for w in &db.warnings {
         tracing::warn!(dbc = %db.source, "{w}");
     }
-    Ok(db)
 }
 
 /// Run until the input ends (logs) or a signal arrives (sockets).
@@ -293,7 +292,7 @@ fn note_initialisation(gateway: &Gateway, running: &mut bool, last_note: &mut Op
     let (Some(out), p) = (gateway.last_output(), gateway.pipeline()) else {
         return;
     };
-    let now_running = out.status == crate::pipeline::Status::Running;
+    let now_running = out.status == crate::output::Status::Running;
     if now_running && !*running {
         match (p.alignment(), p.reference()) {
             (Some(al), Some(r)) => tracing::info!(
