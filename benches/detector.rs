@@ -16,7 +16,7 @@
 
 use criterion::Criterion;
 use nalgebra::Vector3;
-use rinsw::detector::features::InputKind;
+use rinsw::detector::front_end::InputKind;
 use rinsw::detector::lstm::{Arch, LstmDetector, Model, ModelConfig, StreamWeights};
 use rinsw::detector::Detector;
 use rinsw::nav::imu::ImuSample;

@@ -4,17 +4,10 @@
 //! pseudo-measurements.
 //!
 //! The math (`nav`, `pipeline`) is pure: no I/O, no clock. Readers (`dataset`), metrics (`eval`)
-//! and the simulator (`sim`) sit around it; the binary adds the command line.
+//! and the simulator (`sim`) sit around it; the binary adds the command line
+//! (`src/cli/`, which this crate does not know).
 
 pub mod can;
-pub mod cli;
-pub mod cli_can;
-pub mod cli_detector;
-pub mod cli_loio;
-pub mod cli_run;
-pub mod cli_sim;
-pub mod cli_train;
-pub mod cli_vcan;
 pub mod config;
 pub mod daemon;
 pub mod dataset;

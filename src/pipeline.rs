@@ -13,7 +13,7 @@
 //! - dt > `max_gap_s`: the vehicle may have done anything meanwhile; the filter goes back to
 //!   initialising, keeping the last position and heading as the pose to restart from.
 
-use crate::detector::spec::DetectorKind;
+use crate::detector::DetectorKind;
 use crate::detector::{Detector, Thresholds};
 use crate::nav::iekf::{Cov, ErrVec, FilterConfig, Iekf, ImuInput, NavState};
 use crate::nav::imu::{ImuRange, ImuSample, MotionFlags};

@@ -6,7 +6,8 @@
 use crate::dataset::labels::{ground_truth_labels, LabelConfig};
 use crate::dataset::{GtSample, Sequence};
 use crate::detector::oracle::OracleDetector;
-use crate::detector::spec::{BuildError, DetectorKind, DetectorSpec};
+use crate::detector::spec::{BuildError, DetectorSpec};
+use crate::detector::DetectorKind;
 use crate::detector::{Detector, Thresholds};
 use crate::eval::TrajPoint;
 use crate::nav::imu::GRAVITY;
@@ -18,7 +19,7 @@ use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 /// How the filter starts (DESIGN.md: `--init stop|truth`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InitChoice {
     /// `stop` where the drive starts stopped, `truth` otherwise, and `truth` where the static
@@ -31,6 +32,8 @@ pub enum InitChoice {
     /// (the AI-IMU protocol for drives that start moving).
     Truth,
 }
+
+crate::named!(InitChoice, "init mode", [Auto => "auto", Stop => "stop", Truth => "truth"]);
 
 /// The two methods of the paper's Table I that an IMU alone can run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

@@ -3,11 +3,11 @@
 //! runs, no I/O of their own beyond the writer they are given.
 
 use crate::dataset::Sequence;
+use crate::detector::DetectorKind;
 use crate::eval::slip::SlipScore;
 use crate::eval::{self, Metrics};
 use crate::nav::iekf::MOUNT;
 use crate::output::{NavOutput, Status};
-use crate::detector::spec::DetectorKind;
 use crate::replay::{InitChoice, Method, Run};
 use serde::Serialize;
 use std::fmt::Write as _;

@@ -8,7 +8,7 @@ use rinsw::can::codec::config::{CodecConfig, NavEncoderConfig};
 use rinsw::can::codec::imu_encoder::ImuEncoder;
 use rinsw::can::codec::nav::{NavDecoder, NavEncoder};
 use rinsw::can::dbc::Database;
-use rinsw::detector::spec::DetectorKind;
+use rinsw::detector::DetectorKind;
 use rinsw::detector::Scores;
 use rinsw::nav::iekf::{ErrVec, NavState};
 use rinsw::nav::imu::{ImuSample, MotionFlags};

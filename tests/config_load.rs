@@ -3,7 +3,7 @@
 use rinsw::can::codec::config::TimeSource;
 use rinsw::config::{env_var_for, Config};
 use rinsw::detector::lstm::StreamWeights;
-use rinsw::detector::spec::DetectorKind;
+use rinsw::detector::DetectorKind;
 use std::path::{Path, PathBuf};
 
 fn shipped() -> PathBuf {

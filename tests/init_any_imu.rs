@@ -7,7 +7,8 @@ mod shared_data;
 
 use nalgebra::Vector3;
 use rinsw::dataset::{self, Sequence};
-use rinsw::detector::spec::{DetectorKind, DetectorSpec};
+use rinsw::detector::spec::DetectorSpec;
+use rinsw::detector::DetectorKind;
 use rinsw::detector::NoDetector;
 use rinsw::output::Status;
 use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};

@@ -11,7 +11,8 @@ mod shared_data;
 
 use nalgebra::Rotation3;
 use rinsw::dataset;
-use rinsw::detector::spec::{DetectorKind, DetectorSpec};
+use rinsw::detector::spec::DetectorSpec;
+use rinsw::detector::DetectorKind;
 use rinsw::output::Status;
 use rinsw::pipeline::PipelineConfig;
 use rinsw::replay::{self, InitChoice, Method};

@@ -18,7 +18,7 @@ fn the_shipped_spectra_are_a_measurement_of_the_shared_drives() {
         );
     }
     dirs.sort();
-    let measured = rinsw::cli_sim::measure_sources(&dirs).expect("measure");
+    let measured = rinsw::sim::vibration::measure_sources(&dirs).expect("measure");
     let shipped = SpectraTable::builtin();
     assert_eq!(measured.sources.len(), shipped.sources.len());
     for (m, s) in measured.sources.iter().zip(&shipped.sources) {

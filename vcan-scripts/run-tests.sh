@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Run the vcan integration suite (tests/vcan.rs) and `rinsw bench-latency` on real SocketCAN:
+# Run the vcan integration suite (src/cli/tests/vcan.rs) and `rinsw bench-latency` on real SocketCAN:
 # directly when this machine's kernel has vcan, otherwise inside a throwaway VM that boots
 # Debian's kernel over the host's root filesystem (virtme-ng, CPU emulation; ~30 s to boot).
 # Exits with the suite's status; its output (one line of counts per scenario) is printed.
@@ -45,8 +45,8 @@ fi
 
 # Build on the host: the VM sees the same paths, read-only.
 echo "== building the daemon and the vcan test binary"
-cargo build -j2 --bin rinsw
-test_bin=$(cargo test -j2 --test vcan --no-run --message-format=json \
+cargo build -j2 -p rinsw-cli --bin rinsw
+test_bin=$(cargo test -j2 -p rinsw-cli --test vcan --no-run --message-format=json \
   | grep '"name":"vcan"' | grep '"executable":"' \
   | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n 1)
 if [ -z "$test_bin" ] || [ ! -x "$test_bin" ]; then

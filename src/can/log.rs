@@ -62,13 +62,15 @@ impl fmt::Display for Iface {
 }
 
 /// Replay speed of a log.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Pace {
     /// The log's own timing.
     Original,
     /// As fast as the consumer goes.
     Fast,
 }
+
+crate::named!(Pace, "pace", [Original => "original", Fast => "fast"]);
 
 /// One logged data frame (classical or CAN FD).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -25,7 +25,8 @@ mod validate;
 use crate::can::codec::config::{CodecConfig, NavEncoderConfig};
 use crate::detector::amvd::ClassicalConfig;
 use crate::detector::lstm::StreamWeights;
-use crate::detector::spec::{DetectorKind, DetectorSpec};
+use crate::detector::spec::DetectorSpec;
+use crate::detector::DetectorKind;
 use crate::detector::Thresholds;
 use crate::pipeline::PipelineConfig;
 use serde::{Deserialize, Serialize};
@@ -188,11 +189,9 @@ impl Default for LoggingConfig {
     }
 }
 
-/// `DetectorKind` is the command line's enum (clap `ValueEnum`, serde `Serialize`); its
-/// names are parsed here through clap so that both read the same words.
+/// `DetectorKind` by its word ([`crate::text::Named`]), the one the command line reads.
 mod detector_kind {
-    use crate::detector::spec::DetectorKind;
-    use clap::ValueEnum;
+    use crate::detector::DetectorKind;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
     pub fn serialize<S: Serializer>(kind: &DetectorKind, s: S) -> Result<S::Ok, S::Error> {
@@ -201,21 +200,8 @@ mod detector_kind {
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<DetectorKind, D::Error> {
         let name = String::deserialize(d)?;
-        if let Ok(kind) = DetectorKind::from_str(&name, false) {
-            return Ok(kind);
-        }
-        let names: Vec<String> = DetectorKind::value_variants()
-            .iter()
-            .filter_map(|k| k.to_possible_value())
-            .map(|p| p.get_name().to_string())
-            .collect();
-        let hint = super::tree::suggest(&name, &names)
-            .map(|s| format!(" (did you mean '{s}'?)"))
-            .unwrap_or_default();
-        Err(serde::de::Error::custom(format!(
-            "detector.kind: unknown detector '{name}'{hint}; expected one of {}",
-            names.join(", ")
-        )))
+        name.parse::<DetectorKind>()
+            .map_err(|e| serde::de::Error::custom(format!("detector.kind: {e}")))
     }
 }
 

@@ -3,7 +3,7 @@
 
 use super::Config;
 use crate::can::codec::config::{CodecConfig, TimeSource};
-use crate::detector::spec::DetectorKind;
+use crate::detector::DetectorKind;
 use crate::detector::Thresholds;
 
 /// Longest Linux interface name (IFNAMSIZ − 1).

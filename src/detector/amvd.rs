@@ -37,7 +37,7 @@
 //! A sample interval above `max_gap_s` (or time going backwards) restarts the window: KITTI
 //! drops up to 1.7 s, and a window across such a gap would mix two unrelated motions.
 
-use super::spec::DetectorKind;
+use super::DetectorKind;
 use super::{Detector, Profile, Scores};
 use crate::nav::imu::ImuSample;
 use nalgebra::Vector3;

@@ -16,7 +16,6 @@
 //! instead of leaving it to learn it from a handful of training stops.
 
 use crate::nav::imu::ImuSample;
-use crate::nav::still::RestSignature;
 use std::collections::VecDeque;
 
 /// Features of the base set: mean ω (3), mean a (3), ln(std ω + floor) (3),
@@ -27,7 +26,7 @@ pub const BASE_FEATURES: usize = 12;
 /// over the last `spread_blocks` blocks.
 pub const RAW_FEATURES: usize = 18;
 
-/// Room for the largest input set ([`super::invariant`] has 25).
+/// Room for the largest input set (the invariant front end's 25).
 pub const MAX_FEATURES: usize = 25;
 
 /// Longest trailing spread a model may ask for: 600 blocks, one minute at 10 Hz.
@@ -39,82 +38,6 @@ pub fn feature_count(spread_blocks: usize) -> usize {
         RAW_FEATURES
     } else {
         BASE_FEATURES
-    }
-}
-
-/// Which inputs a model reads.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum InputKind {
-    /// The six raw channels' block means and spreads (+ trailing spread): one IMU's numbers.
-    #[default]
-    Raw,
-    /// Ratios and physical quantities that hold across IMUs ([`super::invariant`]).
-    Invariant,
-}
-
-impl InputKind {
-    pub fn is_raw(&self) -> bool {
-        *self == InputKind::Raw
-    }
-}
-
-/// The names [`FromStr`](std::str::FromStr) reads.
-impl std::fmt::Display for InputKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Self::Raw => "raw",
-            Self::Invariant => "invariant",
-        })
-    }
-}
-
-impl std::str::FromStr for InputKind {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "raw" => Ok(Self::Raw),
-            "invariant" => Ok(Self::Invariant),
-            _ => Err(format!("unknown inputs '{s}' (expected raw or invariant)")),
-        }
-    }
-}
-
-/// The streaming front end of a model: samples in, features per recurrent step out.
-#[derive(Debug, Clone)]
-pub enum FrontEnd {
-    Raw(BlockAccumulator),
-    Invariant(Box<super::invariant::InvariantFrontEnd>),
-}
-
-impl FrontEnd {
-    pub fn new(kind: InputKind, subsample: usize, spread_blocks: usize) -> Self {
-        match kind {
-            InputKind::Raw => Self::Raw(BlockAccumulator::new(subsample, spread_blocks)),
-            InputKind::Invariant => Self::Invariant(Box::default()),
-        }
-    }
-
-    pub fn push(&mut self, s: &ImuSample) -> Option<Features> {
-        match self {
-            Self::Raw(a) => a.push(s),
-            Self::Invariant(f) => f.push(s),
-        }
-    }
-
-    /// Forget the recent samples; the at-rest reference is kept.
-    pub fn reset(&mut self) {
-        match self {
-            Self::Raw(a) => a.reset(),
-            Self::Invariant(f) => f.reset(),
-        }
-    }
-
-    pub fn set_reference(&mut self, r: &RestSignature) {
-        if let Self::Invariant(f) = self {
-            f.set_reference(r);
-        }
     }
 }
 
@@ -208,40 +131,6 @@ impl BlockAccumulator {
         self.block = Sums::default();
         Some(f)
     }
-}
-
-/// Features of a whole sequence, and the index of the last sample of each block.
-pub fn sequence_features(
-    imu: &[ImuSample],
-    subsample: usize,
-    spread_blocks: usize,
-) -> (Vec<Features>, Vec<usize>) {
-    let mut fe = FrontEnd::new(InputKind::Raw, subsample, spread_blocks);
-    run_front_end(&mut fe, imu, &[])
-}
-
-/// Run `fe` over `imu`, giving it each reference of `references` (sample index, signature)
-/// right after that sample, as the pipeline does (the detector steps on a sample before the
-/// static test of that sample may set a reference). Returns the features and the index of the
-/// last sample of each block.
-pub fn run_front_end(
-    fe: &mut FrontEnd,
-    imu: &[ImuSample],
-    references: &[(usize, RestSignature)],
-) -> (Vec<Features>, Vec<usize>) {
-    let mut feats = Vec::with_capacity(imu.len() / 4 + 1);
-    let mut ends = Vec::with_capacity(feats.capacity());
-    let mut next_ref = references.iter().peekable();
-    for (i, s) in imu.iter().enumerate() {
-        if let Some(f) = fe.push(s) {
-            feats.push(f);
-            ends.push(i);
-        }
-        while let Some((_, r)) = next_ref.next_if(|(k, _)| *k <= i) {
-            fe.set_reference(r);
-        }
-    }
-    (feats, ends)
 }
 
 /// Per-feature normalisation (x − mean) / std, stored with the model.

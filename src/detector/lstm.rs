@@ -14,11 +14,10 @@
 //! `__metadata__` entry `rinsw.config`: architecture, sizes, subsampling, the input
 //! normalisation, the thresholds and how the model was trained.
 
-use super::features::{
-    feature_count, Features, FrontEnd, InputKind, Normalisation, MAX_SPREAD_BLOCKS,
-};
+use super::features::{feature_count, Features, Normalisation, MAX_SPREAD_BLOCKS};
+use super::front_end::{FrontEnd, InputKind};
 use super::invariant::INVARIANT_FEATURES;
-use super::spec::DetectorKind;
+use super::DetectorKind;
 use super::{Detector, Scores, Thresholds};
 use crate::nav::imu::ImuSample;
 use crate::nav::still::RestSignature;
@@ -30,7 +29,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 /// Which network layout.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Arch {
     /// One LSTM stack, four heads.
@@ -38,6 +37,8 @@ pub enum Arch {
     /// One LSTM stack per profile (paper).
     PerProfile,
 }
+
+crate::named!(Arch, "network layout", [Shared => "shared", PerProfile => "per-profile"]);
 
 impl Arch {
     /// LSTM stacks of the layout.

@@ -7,6 +7,7 @@
 
 pub mod amvd;
 pub mod features;
+pub mod front_end;
 pub mod grid;
 pub mod invariant;
 pub mod lstm;
@@ -18,7 +19,6 @@ pub mod train;
 use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::nav::still::RestSignature;
 use serde::{Deserialize, Serialize};
-use spec::DetectorKind;
 use std::fmt;
 
 /// One of the four motion profiles z_n (paper eq:z).
@@ -131,6 +131,31 @@ impl Thresholds {
         }
     }
 }
+
+/// Which detector feeds the filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DetectorKind {
+    /// No motion profiles: nothing is frozen, no pseudo-measurement.
+    None,
+    /// Ground-truth labels (paper Sec. V-B): the ceiling of a perfect detector.
+    Oracle,
+    /// The learned LSTM detector (`--model`, default: the shipped model).
+    Lstm,
+    /// The classical acceleration moving-variance detector on z^VEL (Skog et al. 2010).
+    Amvd,
+    /// A classical detector with channels beyond AMVD's z^VEL (`detector::amvd`'s
+    /// `ClassicalConfig`, e.g. the tuned baselines of `detector-eval`): built from code, not
+    /// a choice of the command line or the configuration.
+    Classical,
+}
+
+crate::named!(
+    DetectorKind,
+    "detector",
+    [None => "none", Oracle => "oracle", Lstm => "lstm", Amvd => "amvd"],
+    hidden [Classical => "classical"]
+);
 
 /// A streaming motion-profile detector.
 pub trait Detector: Send {

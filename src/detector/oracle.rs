@@ -1,7 +1,7 @@
 //! The oracle detector: ground-truth labels z_n (paper Sec. V-B) replayed by time stamp.
 //! It shows what the filter reaches with a perfect detector.
 
-use super::spec::DetectorKind;
+use super::DetectorKind;
 use super::{Detector, Scores};
 use crate::nav::imu::{ImuSample, MotionFlags};
 

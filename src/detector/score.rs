@@ -572,8 +572,8 @@ mod tests {
     struct Fixed(Vec<f32>, usize);
 
     impl Detector for Fixed {
-        fn kind(&self) -> crate::detector::spec::DetectorKind {
-            crate::detector::spec::DetectorKind::Oracle
+        fn kind(&self) -> crate::detector::DetectorKind {
+            crate::detector::DetectorKind::Oracle
         }
         fn step(&mut self, _s: &ImuSample) -> Scores {
             let v = self.0[self.1 % self.0.len()];

@@ -5,28 +5,8 @@
 use super::amvd::{ClassicalConfig, ClassicalDetector};
 use super::lstm::{LstmDetector, Model, StreamWeights, DEFAULT_MODEL};
 use super::oracle::OracleDetector;
-use super::{Detector, NoDetector, Thresholds};
-use serde::Serialize;
+use super::{Detector, DetectorKind, NoDetector, Thresholds};
 use std::path::PathBuf;
-
-/// Which detector feeds the filter.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DetectorKind {
-    /// No motion profiles: nothing is frozen, no pseudo-measurement.
-    None,
-    /// Ground-truth labels (paper Sec. V-B): the ceiling of a perfect detector.
-    Oracle,
-    /// The learned LSTM detector (`--model`, default: the shipped model).
-    Lstm,
-    /// The classical acceleration moving-variance detector on z^VEL (Skog et al. 2010).
-    Amvd,
-    /// A classical detector with channels beyond AMVD's z^VEL (`detector::amvd`'s
-    /// `ClassicalConfig`, e.g. the tuned baselines of `detector-eval`): built from code, not
-    /// a choice of the command line or the configuration.
-    #[value(skip)]
-    Classical,
-}
 
 /// The default detector model: [`DEFAULT_MODEL`] under the working directory if there is
 /// one, else the copy built into the binary (both are what `Model::load` reads for this path).

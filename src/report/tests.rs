@@ -2,8 +2,8 @@
 //! with the run it came from, on short simulated drives run through the offline pipeline.
 
 use super::*;
-use crate::pipeline::PipelineConfig;
 use crate::detector::spec::DetectorSpec;
+use crate::pipeline::PipelineConfig;
 use crate::replay;
 use crate::sim::{simulate, urban_drive, ImuErrors};
 

@@ -25,11 +25,13 @@
 //! `../shared/data` and checks it is what ships.
 
 use crate::dataset::labels::{ground_truth_labels, labelled, LabelConfig};
-use crate::dataset::Sequence;
+use crate::dataset::{self, DatasetError, Sequence};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
 
 /// Octave bands, Hz.
 pub const BANDS: [(f64, f64); 7] = [
@@ -210,6 +212,22 @@ fn weighted_median(chunks: &[&(usize, BandStd)], measured: usize) -> BandStd {
     }
     extrapolate(&mut out, measured);
     out
+}
+
+/// Measure every source's table from its drives (folders, grouped by their source: the parent
+/// folder's name), as `rinsw spectra` does.
+pub fn measure_sources(dirs: &[PathBuf]) -> Result<SpectraTable, DatasetError> {
+    let mut by_source: BTreeMap<String, Vec<Sequence>> = BTreeMap::new();
+    for d in dirs {
+        let seq = dataset::load(d)?;
+        by_source.entry(seq.source.clone()).or_default().push(seq);
+    }
+    Ok(SpectraTable {
+        sources: by_source
+            .iter()
+            .map(|(source, drives)| measure(source, drives))
+            .collect(),
+    })
 }
 
 /// Measure the spectra of `drives` (one source). Samples are split by the truth's labels

@@ -14,7 +14,8 @@ pub fn run_lstm(
     seq: &rinsw::dataset::Sequence,
     cfg: &rinsw::pipeline::PipelineConfig,
 ) -> (rinsw::replay::Run, rinsw::eval::Metrics) {
-    use rinsw::detector::spec::{DetectorKind, DetectorSpec};
+    use rinsw::detector::spec::DetectorSpec;
+    use rinsw::detector::DetectorKind;
     use rinsw::replay::{self, InitChoice, Method};
     let r = replay::run(
         seq,

@@ -4,7 +4,7 @@
 //! ([`CodecError`], with "did you mean").
 
 use crate::can::dbc::{Database, SignalDef};
-use crate::text::levenshtein;
+use crate::text::did_you_mean;
 use serde::{Deserialize, Serialize};
 
 /// One axis: which DBC signal, and how its physical value becomes SI units.
@@ -135,12 +135,7 @@ pub enum CodecError {
 }
 
 pub(super) fn hint<'a>(want: &str, names: impl Iterator<Item = &'a str>) -> String {
-    names
-        .map(|n| (levenshtein(&want.to_lowercase(), &n.to_lowercase()), n))
-        .filter(|(d, _)| *d <= 3)
-        .min()
-        .map(|(_, n)| format!(" (did you mean '{n}'?)"))
-        .unwrap_or_default()
+    did_you_mean(want, names)
 }
 
 /// The message and signal a configuration names, checked against the DBC. Either name of a DBC

@@ -7,7 +7,7 @@
 use super::config::{find, CodecError, NavEncoderConfig};
 use crate::can::dbc::{ByteOrder, Database, Raw, Saturation, SignalDef};
 use crate::can::CanFrame;
-use crate::detector::spec::DetectorKind;
+use crate::detector::DetectorKind;
 use crate::nav::iekf::MOUNT;
 use crate::nav::imu::MotionFlags;
 use crate::output::{Counters, NavOutput, Status};

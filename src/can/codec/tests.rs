@@ -4,7 +4,7 @@ use super::imu_encoder::*;
 use super::nav::*;
 use crate::can::dbc::Database;
 use crate::can::CanFrame;
-use crate::detector::spec::DetectorKind;
+use crate::detector::DetectorKind;
 use crate::detector::Scores;
 use crate::nav::iekf::{ErrVec, NavState};
 use crate::nav::imu::{ImuRange, ImuSample, MotionFlags};

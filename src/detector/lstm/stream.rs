@@ -25,7 +25,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 /// How the streaming step stores its weights (see the module doc).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum StreamWeights {
     /// f32, as trained.
@@ -34,6 +34,8 @@ pub enum StreamWeights {
     /// bfloat16 (each weight rounded to nearest even), f32 arithmetic.
     Bf16,
 }
+
+crate::named!(StreamWeights, "weight storage", [F32 => "f32", Bf16 => "bf16"]);
 
 /// A weight matrix `[rows × cols]` in one of the two storages.
 enum Weights {

@@ -1,7 +1,8 @@
 //! Streaming equals batch; save/load round trip; bad model files give clear errors.
 
 use super::*;
-use crate::detector::features::{InputKind, MAX_FEATURES};
+use crate::detector::features::MAX_FEATURES;
+use crate::detector::front_end::InputKind;
 
 fn config(arch: Arch) -> ModelConfig {
     with_spread(arch, 0)
@@ -351,7 +352,7 @@ fn live_detector_matches_training_features(spread: usize) {
             )
         })
         .collect();
-    let (feats, ends) = super::super::features::sequence_features(&imu, 5, spread);
+    let (feats, ends) = super::super::front_end::sequence_features(&imu, 5, spread);
     let normed: Vec<Features> = feats.iter().map(|f| cfg.normalisation.apply(f)).collect();
     let model = Model::init(cfg, 4).expect("model");
     let x = as_tensor(&normed, nf);

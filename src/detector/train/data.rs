@@ -7,10 +7,11 @@
 //! other half start anywhere, so that stops are not only ever at the start.
 
 use super::augment::{self, scale_spread, Augment};
-use super::loss::LossWeights;
+use super::TrainConfig;
 use crate::dataset::labels::{ground_truth_labels, labelled, long_stops, LabelConfig};
 use crate::dataset::Sequence;
-use crate::detector::features::{run_front_end, Features, InputKind, MAX_FEATURES};
+use crate::detector::features::{Features, MAX_FEATURES};
+use crate::detector::front_end::{run_front_end, InputKind};
 use crate::detector::lstm::ModelConfig;
 use crate::nav::imu::{ImuSample, MotionFlags};
 use crate::nav::init::InitConfig;
@@ -127,6 +128,54 @@ pub(super) fn window_start(seq: &TrainSeq, win: usize, min_win: usize, rng: &mut
     }
     let room = if min_win == 0 { win } else { min_win.min(win) };
     rng.random_range(0..n.saturating_sub(room).max(1))
+}
+
+/// How much each labelled (block, profile) entry counts in the loss.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct LossWeights {
+    profile: [f32; 4],
+    boundary: f32,
+    boundary_s: f64,
+    /// The rate that turns `boundary_s` into samples: the first drive's for raw inputs (as
+    /// trained before multi-rate data), each drive's own (`None`) for invariant inputs.
+    rate: Option<f64>,
+}
+
+impl LossWeights {
+    pub(super) const PLAIN: Self = Self {
+        profile: [1.0; 4],
+        boundary: 1.0,
+        boundary_s: 0.0,
+        rate: None,
+    };
+
+    pub(super) fn of(cfg: &TrainConfig, rate: Option<f64>) -> Self {
+        Self {
+            profile: cfg.profile_weight,
+            boundary: cfg.boundary_weight,
+            boundary_s: cfg.boundary_s.max(0.0),
+            rate,
+        }
+    }
+
+    /// Weights of sample `i` of `seq`.
+    pub(super) fn at(&self, seq: &TrainSeq, i: usize) -> [f32; 4] {
+        let mut w = seq.mask[i].map(|b| if b { 1.0 } else { 0.0 });
+        for (w, p) in w.iter_mut().zip(self.profile) {
+            *w *= p;
+        }
+        let boundary_n = (self.boundary_s * self.rate.unwrap_or(seq.rate)) as usize;
+        if self.boundary != 1.0 && boundary_n > 0 {
+            let k = seq.vel_changes.partition_point(|&c| c <= i);
+            let near = |c: usize| c.abs_diff(i) <= boundary_n;
+            let close = (k > 0 && near(seq.vel_changes[k - 1]))
+                || seq.vel_changes.get(k).is_some_and(|&c| near(c));
+            if close {
+                w[0] *= self.boundary;
+            }
+        }
+        w
+    }
 }
 
 /// The model inputs of samples `start..start + len` of `seq` (cut at its end), augmented

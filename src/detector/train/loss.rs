@@ -8,59 +8,10 @@
 //! ends are where a detector that needs seconds of stillness is wrong, and they are a few
 //! percent of the samples. Validation (early stopping) uses the same weights.
 
-use super::data::{window, TrainSeq};
-use super::TrainConfig;
+use super::data::{window, LossWeights, TrainSeq};
 use crate::detector::features::Features;
 use crate::detector::lstm::{Model, ModelError};
 use candle_core::Tensor;
-
-/// How much each labelled (block, profile) entry counts in the loss.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct LossWeights {
-    profile: [f32; 4],
-    boundary: f32,
-    boundary_s: f64,
-    /// The rate that turns `boundary_s` into samples: the first drive's for raw inputs (as
-    /// trained before multi-rate data), each drive's own (`None`) for invariant inputs.
-    rate: Option<f64>,
-}
-
-impl LossWeights {
-    pub(super) const PLAIN: Self = Self {
-        profile: [1.0; 4],
-        boundary: 1.0,
-        boundary_s: 0.0,
-        rate: None,
-    };
-
-    pub(super) fn of(cfg: &TrainConfig, rate: Option<f64>) -> Self {
-        Self {
-            profile: cfg.profile_weight,
-            boundary: cfg.boundary_weight,
-            boundary_s: cfg.boundary_s.max(0.0),
-            rate,
-        }
-    }
-
-    /// Weights of sample `i` of `seq`.
-    pub(super) fn at(&self, seq: &TrainSeq, i: usize) -> [f32; 4] {
-        let mut w = seq.mask[i].map(|b| if b { 1.0 } else { 0.0 });
-        for (w, p) in w.iter_mut().zip(self.profile) {
-            *w *= p;
-        }
-        let boundary_n = (self.boundary_s * self.rate.unwrap_or(seq.rate)) as usize;
-        if self.boundary != 1.0 && boundary_n > 0 {
-            let k = seq.vel_changes.partition_point(|&c| c <= i);
-            let near = |c: usize| c.abs_diff(i) <= boundary_n;
-            let close = (k > 0 && near(seq.vel_changes[k - 1]))
-                || seq.vel_changes.get(k).is_some_and(|&c| near(c));
-            if close {
-                w[0] *= self.boundary;
-            }
-        }
-        w
-    }
-}
 
 /// Stable masked BCE on logits, averaged over the labelled entries.
 pub fn masked_bce(logits: &Tensor, y: &Tensor, m: &Tensor) -> candle_core::Result<Tensor> {

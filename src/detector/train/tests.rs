@@ -34,7 +34,7 @@ fn calibration_needs_the_precision_and_half_the_stops() {
     assert_eq!(th, 0.9);
     assert!(p == 0.0 && r.is_nan(), "{p} {r}");
 }
-use crate::detector::features::sequence_features;
+use crate::detector::front_end::sequence_features;
 use crate::sim::{simulate, urban_drive, ImuErrors};
 
 fn sim_seq(seed: u64, secs: f64) -> TrainSeq {

@@ -1,9 +1,9 @@
 //! `rinsw run`: the gateway daemon.
 
-use crate::config::Config;
-use crate::daemon::run::{run, Endpoint, Pace};
 use anyhow::Result;
 use clap::Args;
+use rinsw::config::Config;
+use rinsw::daemon::run::{run, Endpoint, Pace};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -22,7 +22,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub summary: Option<PathBuf>,
     /// Input log timing.
-    #[arg(long, value_enum, default_value_t = Pace::Fast)]
+    #[arg(long, value_parser = crate::choice::<Pace>(), default_value_t = Pace::Fast)]
     pub pace: Pace,
 }
 

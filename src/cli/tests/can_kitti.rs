@@ -4,7 +4,9 @@
 //! files and CSV conventions, and `encode --config` for another IMU's (CAN FD) DBC. Skips with
 //! a reason when `../shared/data` is absent.
 
+#[path = "../../../tests/fd_imu/mod.rs"]
 mod fd_imu;
+#[path = "../../../tests/shared_data/mod.rs"]
 mod shared_data;
 
 use rinsw::can::codec::assembler::{ImuAssembler, Outcome};
@@ -96,7 +98,7 @@ fn encode_and_decode_commands_write_the_conventional_files() {
     }
     let st = cmd.status().expect("runs");
     assert!(st.success());
-    let dbc = Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/rinsw.dbc");
+    let dbc = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")).join("dbc/rinsw.dbc");
     let csv = std::process::Command::new(bin)
         .arg("decode")
         .arg(&logp)

@@ -2,6 +2,7 @@
 //! /usr/local/bin, a deleted source tree), the default `--detector lstm` is the built-in copy
 //! of models/rinsw-default.safetensors and gives what the file gives.
 
+#[path = "../../../tests/shared_data/mod.rs"]
 mod shared_data;
 
 use std::path::{Path, PathBuf};
@@ -26,7 +27,10 @@ fn rinsw(cwd: &Path, args: &[&str]) -> Output {
 fn folders(tag: &str) -> (PathBuf, PathBuf) {
     let empty = std::env::temp_dir().join(format!("rinsw-builtin-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&empty).expect("temp dir");
-    (empty, PathBuf::from(env!("CARGO_MANIFEST_DIR")))
+    (
+        empty,
+        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")),
+    )
 }
 
 #[test]

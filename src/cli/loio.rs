@@ -12,18 +12,18 @@
 //!
 //! Writes the three models, `table.md` (Table II, zero velocity) and `report.json` to `--out`.
 
-use crate::cli_train::{fit_and_save, SimData};
-use crate::dataset::labels::LabelConfig;
-use crate::dataset::{self, Sequence};
-use crate::detector::amvd::{Alignment, Statistic};
-use crate::detector::grid::{
-    best_f1, default_gammas, grid_search, grid_table_in, WindowUnit, DEFAULT_WINDOWS,
-};
-use crate::detector::score::{best_precision, fixed3, Confusion, Truth};
-use crate::detector::train::TrainConfig;
-use crate::detector::Profile;
+use crate::train::{fit_and_save, SimData};
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use rinsw::dataset::labels::LabelConfig;
+use rinsw::dataset::{self, Sequence};
+use rinsw::detector::amvd::{Alignment, Statistic};
+use rinsw::detector::grid::{
+    best_f1, default_gammas, grid_search, grid_table_in, WindowUnit, DEFAULT_WINDOWS,
+};
+use rinsw::detector::score::{best_precision, fixed3, Confusion, Truth};
+use rinsw::detector::train::TrainConfig;
+use rinsw::detector::Profile;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -229,10 +229,10 @@ fn score_held_out(
         }
     }
     anyhow::ensure!(!seqs.is_empty(), "{held}: no drive with a stop to score");
-    let m = crate::detector::lstm::Model::load(model)?;
+    let m = rinsw::detector::lstm::Model::load(model)?;
     let thresholds = m.net.cfg.thresholds;
     drop(m);
-    let ev = crate::cli_detector::evaluate_model(model, &seqs, &truths, thresholds, true)?;
+    let ev = crate::detector_eval::evaluate_model(model, &seqs, &truths, thresholds, true)?;
     let vel = Profile::Vel.index();
     let lstm_best = RECALLS
         .iter()
@@ -361,7 +361,7 @@ fn format_table(results: &[HeldOut]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::Rejections;
+    use rinsw::dataset::Rejections;
 
     fn seq(source: &str, name: &str) -> Sequence {
         Sequence {

@@ -1,14 +1,14 @@
 //! `rinsw train`: the detector's training command.
 
-use crate::dataset::{self, Sequence};
-use crate::detector::features::InputKind;
-use crate::detector::lstm::Arch;
-use crate::detector::train::data::TrainSeq;
-use crate::detector::train::{train, TrainConfig};
-use crate::detector::Thresholds;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use rinsw::dataset::{self, Sequence};
+use rinsw::detector::front_end::InputKind;
+use rinsw::detector::lstm::Arch;
+use rinsw::detector::train::data::TrainSeq;
+use rinsw::detector::train::{train, TrainConfig};
+use rinsw::detector::Thresholds;
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -24,7 +24,7 @@ pub struct TrainArgs {
     pub out: PathBuf,
     #[arg(long, default_value_t = TrainConfig::default().seed)]
     pub seed: u64,
-    #[arg(long, value_enum, default_value_t = TrainConfig::default().arch)]
+    #[arg(long, value_parser = crate::choice::<Arch>(), default_value_t = TrainConfig::default().arch)]
     pub arch: Arch,
     /// The network's inputs: `invariant` (ratios and physical quantities that hold across
     /// IMUs, src/detector/invariant.rs) or `raw` (the six channels' block statistics: one
@@ -163,10 +163,10 @@ fn check_args(a: &TrainArgs) -> Result<[f32; 4]> {
             a.min_window
         );
     }
-    if a.spread_blocks > crate::detector::features::MAX_SPREAD_BLOCKS {
+    if a.spread_blocks > rinsw::detector::features::MAX_SPREAD_BLOCKS {
         bail!(
             "--spread-blocks must be at most {} (one minute of 0.1 s blocks), got {}",
-            crate::detector::features::MAX_SPREAD_BLOCKS,
+            rinsw::detector::features::MAX_SPREAD_BLOCKS,
             a.spread_blocks
         );
     }
@@ -232,7 +232,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         profile_weight,
         boundary_weight: a.boundary_weight,
         boundary_s: a.boundary_s,
-        augment: crate::detector::train::augment::Augment {
+        augment: rinsw::detector::train::augment::Augment {
             gyro_noise: d.gyro_noise * a.augment,
             acc_noise: d.acc_noise * a.augment,
             gyro_bias: d.gyro_bias * a.augment,
@@ -248,7 +248,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let start = match &a.init_from {
         Some(p) => {
-            let m = crate::detector::lstm::Model::load(p)?;
+            let m = rinsw::detector::lstm::Model::load(p)?;
             eprintln!(
                 "fine-tuning {} ({:?} inputs, hidden {}), {:.1} min at most",
                 p.display(),
@@ -288,7 +288,7 @@ pub struct SimData {
 impl SimData {
     fn make(&self, drives: usize, seed: u64) -> Result<Vec<Sequence>> {
         let (sims, notes) =
-            crate::sim::training::training_drives(&crate::sim::training::TrainingSims {
+            rinsw::sim::training::training_drives(&rinsw::sim::training::TrainingSims {
                 drives,
                 seconds: self.seconds,
                 seed,
@@ -307,7 +307,7 @@ impl SimData {
 /// record how the model was made in its metadata and save it at `out`.
 #[allow(clippy::too_many_arguments)]
 pub fn fit_and_save(
-    start: Option<crate::detector::lstm::Model>,
+    start: Option<rinsw::detector::lstm::Model>,
     mut data: Vec<Sequence>,
     mut val: Vec<Sequence>,
     sim: &SimData,
@@ -315,7 +315,7 @@ pub fn fit_and_save(
     calibrate: f64,
     out: &std::path::Path,
     command: &str,
-) -> Result<crate::detector::train::TrainReport> {
+) -> Result<rinsw::detector::train::TrainReport> {
     data.extend(sim.make(sim.drives, cfg.seed)?);
     // Validation drives from a seed the training drives never use.
     val.extend(
@@ -345,7 +345,7 @@ pub fn fit_and_save(
             last_val.get()
         ));
     };
-    let mut on_epoch = |r: &crate::detector::train::EpochReport| {
+    let mut on_epoch = |r: &rinsw::detector::train::EpochReport| {
         last_val.set(r.val_loss);
         let line = format!(
             "epoch {:>3}  train {:.4}  val {:.4}  lr {:.1e}  {:.0} s{}",
@@ -360,13 +360,13 @@ pub fn fit_and_save(
     };
     let (mut model, report) = match start {
         Some(m) => {
-            crate::detector::train::fine_tune(m, &tr, &va, cfg, &mut on_batch, &mut on_epoch)?
+            rinsw::detector::train::fine_tune(m, &tr, &va, cfg, &mut on_batch, &mut on_epoch)?
         }
         None => train(&tr, &va, cfg, base, &mut on_batch, &mut on_epoch)?,
     };
     pb.finish_and_clear();
     let (thresholds, val_pr) = if calibrate > 0.0 {
-        crate::detector::train::calibrate_thresholds(&model, &va, calibrate, base)?
+        rinsw::detector::train::calibrate_thresholds(&model, &va, calibrate, base)?
     } else {
         (base, [(f64::NAN, f64::NAN); 2])
     };

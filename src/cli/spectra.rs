@@ -1,10 +1,8 @@
 //! `rinsw spectra`: measure the vibration of recorded drives for the simulator.
 
-use crate::dataset::{self, Sequence};
-use crate::sim::vibration::{measure, SpectraTable, BANDS};
 use anyhow::{Context, Result};
 use clap::Args;
-use std::collections::BTreeMap;
+use rinsw::sim::vibration::{measure_sources, BANDS};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -17,30 +15,15 @@ pub struct SpectraArgs {
     pub out: Option<PathBuf>,
 }
 
-/// Measure every source's table from its drives.
-pub fn measure_sources(dirs: &[PathBuf]) -> Result<SpectraTable> {
-    let mut by_source: BTreeMap<String, Vec<Sequence>> = BTreeMap::new();
-    for d in dirs {
-        let seq = dataset::load(d).with_context(|| format!("loading {}", d.display()))?;
-        by_source.entry(seq.source.clone()).or_default().push(seq);
-    }
-    Ok(SpectraTable {
-        sources: by_source
-            .iter()
-            .map(|(source, drives)| measure(source, drives))
-            .collect(),
-    })
-}
-
 pub fn spectra_cmd(a: SpectraArgs) -> Result<()> {
-    let table = measure_sources(&a.sequences)?;
+    let table = measure_sources(&a.sequences).context("measuring the drives' vibration")?;
     let bands: Vec<String> = BANDS.iter().map(|b| format!("{}-{}", b.0, b.1)).collect();
     println!(
         "band std per octave ({} Hz); ω in mrad/s, a in 0.01 m/s²",
         bands.join(", ")
     );
     for s in &table.sources {
-        let line = |what: &str, std: &crate::sim::vibration::BandStd| {
+        let line = |what: &str, std: &rinsw::sim::vibration::BandStd| {
             let g: Vec<String> = (0..BANDS.len())
                 .map(|b| {
                     format!(

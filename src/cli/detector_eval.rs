@@ -1,17 +1,15 @@
-//! `rinsw detector-eval`: the paper's Table II — the learned detector next to the ideal AMVD,
-//! and what the LSTM's block rate alone costs: the truth itself, taken once per block and
-//! held ([`Truth::held`]).
+//! `rinsw detector-eval`: Table II of a detector on labelled drives, beside the classical baselines.
 
-use crate::dataset::labels::LabelConfig;
-use crate::dataset::{self, Sequence};
-use crate::detector::grid::{default_gammas, grid_search, DEFAULT_WINDOWS};
-use crate::detector::lstm::{LstmDetector, Model};
-use crate::detector::score::{
-    best_precision, fixed3, format_table, sweep_thresholds, Confusion, DetectorRow, Truth,
-};
-use crate::detector::Profile;
 use anyhow::{Context, Result};
 use clap::Args;
+use rinsw::dataset::labels::LabelConfig;
+use rinsw::dataset::{self, Sequence};
+use rinsw::detector::grid::{default_gammas, grid_search, DEFAULT_WINDOWS};
+use rinsw::detector::lstm::{LstmDetector, Model};
+use rinsw::detector::score::{
+    best_precision, fixed3, format_table, sweep_thresholds, Confusion, DetectorRow, Truth,
+};
+use rinsw::detector::Profile;
 use serde::Serialize;
 use std::path::PathBuf;
 
@@ -24,8 +22,8 @@ pub struct DetectorEvalArgs {
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Decision thresholds vel,ang,lat,up (default: the model's).
-    #[arg(long, value_parser = crate::cli::parse_thresholds)]
-    pub thresholds: Option<crate::detector::Thresholds>,
+    #[arg(long, value_parser = crate::parse_thresholds)]
+    pub thresholds: Option<rinsw::detector::Thresholds>,
     /// Print one JSON document on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -36,136 +34,6 @@ pub struct DetectorEvalArgs {
     pub sweep: bool,
 }
 
-#[derive(Args, Debug)]
-pub struct FeaturesArgs {
-    /// A sequence folder.
-    pub sequence: PathBuf,
-    /// Output CSV: one row per 0.1 s block, the invariant inputs (src/detector/invariant.rs)
-    /// and the truth's z_vel at the block's last sample (-1 where the truth does not cover it).
-    #[arg(long)]
-    pub out: PathBuf,
-}
-
-#[derive(Args, Debug)]
-pub struct ModelArgs {
-    /// A detector model file (safetensors).
-    pub model: PathBuf,
-    /// New decision thresholds vel,ang,lat,up to store in the file (needs --out): the weights
-    /// are copied unchanged, and the old and new thresholds go into its provenance.
-    #[arg(long, value_parser = crate::cli::parse_thresholds, requires = "out")]
-    pub thresholds: Option<crate::detector::Thresholds>,
-    /// Why these thresholds (recorded with them).
-    #[arg(long, requires = "thresholds")]
-    pub reason: Option<String>,
-    /// Where to write the model with the new thresholds (may be the input file).
-    #[arg(long, requires = "thresholds")]
-    pub out: Option<PathBuf>,
-}
-
-/// `rinsw model`: what a detector file holds; with `--thresholds`, the same network with new
-/// decision thresholds (for a vehicle's own trade-off, chosen with `detector-eval --sweep`).
-pub fn model_cmd(a: ModelArgs) -> Result<()> {
-    let mut model = Model::load(&a.model)?;
-    let cfg = &model.net.cfg;
-    let th = cfg.thresholds;
-    println!("{}", crate::detector::lstm::model_source(&a.model));
-    println!(
-        "  network: {:?} LSTM, {} layers × {} hidden, {} inputs ({:?})",
-        cfg.arch,
-        cfg.layers,
-        cfg.hidden,
-        cfg.features(),
-        cfg.inputs,
-    );
-    println!(
-        "  thresholds vel/ang/lat/up: {:.2} / {:.2} / {:.2} / {:.2}",
-        th.vel, th.ang, th.lat, th.up
-    );
-    let field = |k: &str| {
-        cfg.trained
-            .get(k)
-            .cloned()
-            .unwrap_or(serde_json::Value::Null)
-    };
-    println!("  trained: {}", field("command"));
-    println!(
-        "  best epoch {} (validation loss {}), {}",
-        field("best_epoch"),
-        field("best_val_loss"),
-        field("stopped")
-    );
-    if let Some(set) = cfg.trained.get("thresholds_set") {
-        println!("  thresholds set afterwards: {set}");
-    }
-    let (Some(new), Some(out)) = (a.thresholds, a.out) else {
-        return Ok(());
-    };
-    let entry = serde_json::json!({ "from": th, "to": new, "reason": a.reason });
-    let mut trained = model.net.cfg.trained.clone();
-    match trained.as_object_mut() {
-        Some(obj) => {
-            obj.insert("thresholds_set".into(), entry);
-        }
-        None => trained = serde_json::json!({ "before": trained, "thresholds_set": entry }),
-    }
-    model.net.cfg.trained = trained;
-    model.net.cfg.thresholds = new;
-    model.save(&out)?;
-    println!(
-        "wrote {} with thresholds {:.2} / {:.2} / {:.2} / {:.2}",
-        out.display(),
-        new.vel,
-        new.ang,
-        new.lat,
-        new.up
-    );
-    Ok(())
-}
-
-/// `rinsw features`: what the invariant detector reads on a drive, block by block, with the
-/// at-rest reference the pipeline gives it (its first still window).
-pub fn features_cmd(a: FeaturesArgs) -> Result<()> {
-    use crate::detector::features::{run_front_end, FrontEnd, InputKind};
-    use crate::detector::invariant::NAMES;
-    let seq = dataset::load(&a.sequence)?;
-    let cfg = LabelConfig::for_sequence(&seq);
-    let labels = crate::dataset::labels::ground_truth_labels(&seq, &cfg);
-    let covered = crate::dataset::labels::labelled(&seq, &cfg);
-    let refs = crate::detector::train::data::reference_schedule(&seq.imu);
-    let mut fe = FrontEnd::new(InputKind::Invariant, 10, 0);
-    let (feats, ends) = run_front_end(&mut fe, &seq.imu, &refs);
-    let mut out = String::from("t,z_vel");
-    for n in NAMES {
-        out += &format!(",{n}");
-    }
-    out.push('\n');
-    for (f, &i) in feats.iter().zip(&ends) {
-        let z = if covered[i] {
-            i32::from(labels.flags[i].vel)
-        } else {
-            -1
-        };
-        out += &format!("{:.3},{z}", seq.imu[i].t);
-        for v in &f[..NAMES.len()] {
-            out += &format!(",{v:.4}");
-        }
-        out.push('\n');
-    }
-    std::fs::write(&a.out, out).with_context(|| format!("writing {}", a.out.display()))?;
-    println!(
-        "{}: {} blocks, at-rest reference from t = {}; wrote {}",
-        seq.name,
-        feats.len(),
-        refs.first()
-            .map_or("(none: no still window)".into(), |(i, _)| format!(
-                "{:.1} s",
-                seq.imu[*i].t
-            )),
-        a.out.display()
-    );
-    Ok(())
-}
-
 /// Recalls at which `--sweep` reports the best precision.
 const SWEEP_RECALLS: [f64; 4] = [0.5, 0.7, 0.8, 0.9];
 
@@ -173,12 +41,12 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
     let model_path = a
         .model
         .clone()
-        .unwrap_or_else(crate::detector::spec::default_model_path);
+        .unwrap_or_else(rinsw::detector::spec::default_model_path);
     let model = Model::load(&model_path)?;
-    let thresholds = crate::detector::spec::thresholds(
+    let thresholds = rinsw::detector::spec::thresholds(
         a.thresholds,
         Some(model.net.cfg.thresholds),
-        crate::detector::Thresholds::default(),
+        rinsw::detector::Thresholds::default(),
     );
     let subsample = model.net.cfg.subsample;
     let invariant = !model.net.cfg.inputs.is_raw();
@@ -279,7 +147,7 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
             })
             .collect();
         let doc = Doc {
-            model: crate::detector::lstm::model_source(&model_path),
+            model: rinsw::detector::lstm::model_source(&model_path),
             sequences: seqs.iter().map(|s| s.name.as_str()).collect(),
             detectors: &rows,
             sweep,
@@ -293,7 +161,7 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
                 .map(|s| s.name.as_str())
                 .collect::<Vec<_>>()
                 .join(", "),
-            crate::detector::lstm::model_source(&model_path)
+            rinsw::detector::lstm::model_source(&model_path)
         );
         print!("{}", format_table(&rows));
         if !sweeps.is_empty() {
@@ -305,10 +173,10 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
 
 /// The static test of `nav::still` (default settings) as a zero-velocity flag per sample: set
 /// on every sample of each window it finds still.
-pub fn static_test_flags(imu: &[crate::nav::imu::ImuSample]) -> Vec<crate::nav::imu::MotionFlags> {
-    let init = crate::nav::init::InitConfig::default();
-    let mut finder = crate::nav::still::StopFinder::new(init.still(), init.min_stop_s);
-    let mut flags = vec![crate::nav::imu::MotionFlags::NONE; imu.len()];
+pub fn static_test_flags(imu: &[rinsw::nav::imu::ImuSample]) -> Vec<rinsw::nav::imu::MotionFlags> {
+    let init = rinsw::nav::init::InitConfig::default();
+    let mut finder = rinsw::nav::still::StopFinder::new(init.still(), init.min_stop_s);
+    let mut flags = vec![rinsw::nav::imu::MotionFlags::NONE; imu.len()];
     for (i, s) in imu.iter().enumerate() {
         if let Some(w) = finder.push(s) {
             let first = (i + 1).saturating_sub(w.samples);
@@ -336,7 +204,7 @@ pub fn evaluate_model(
     model_path: &std::path::Path,
     seqs: &[Sequence],
     truths: &[Truth],
-    thresholds: crate::detector::Thresholds,
+    thresholds: rinsw::detector::Thresholds,
     sweep: bool,
 ) -> Result<ModelEvaluation> {
     let cfg = Model::load(model_path)?.net.cfg;
@@ -355,11 +223,11 @@ pub fn evaluate_model(
         // Inside the pipeline, as the daemon runs it (the invariant inputs read the at-rest
         // reference the pipeline gives).
         let det = LstmDetector::new(Model::load(model_path)?)?;
-        let scores = crate::replay::pipeline_scores(&s.imu, Box::new(det), thresholds);
+        let scores = rinsw::replay::pipeline_scores(&s.imu, Box::new(det), thresholds);
         let pred: Vec<_> = scores.iter().map(|x| thresholds.flags(x)).collect();
         let block = if invariant {
             // 0.1 s blocks at this drive's rate.
-            (0.1 * crate::detector::train::data::sample_rate(&s.imu))
+            (0.1 * rinsw::detector::train::data::sample_rate(&s.imu))
                 .round()
                 .max(1.0) as usize
         } else {
@@ -441,69 +309,5 @@ mod tests {
         assert!(lines[5].contains("vel 0.889 (at 0.50)") && lines[5].contains("ang -"));
         assert!(lines[7].contains("vel 0.889 (at 0.50)"));
         assert!(lines[8].contains("vel 0.500 (at 0.10)"), "{}", lines[8]);
-    }
-
-    #[test]
-    fn model_stores_new_thresholds_and_keeps_the_network() {
-        use crate::detector::{Detector, Thresholds};
-        let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("models/rinsw-default.safetensors");
-        let out =
-            std::env::temp_dir().join(format!("rinsw-model-{}.safetensors", std::process::id()));
-        let new = Thresholds {
-            vel: 0.61,
-            ang: 0.62,
-            lat: 0.23,
-            up: 0.74,
-        };
-        model_cmd(ModelArgs {
-            model: shipped.clone(),
-            thresholds: Some(new),
-            reason: Some("test".into()),
-            out: Some(out.clone()),
-        })
-        .expect("model");
-        let (a, b) = (
-            Model::load(&shipped).expect("a"),
-            Model::load(&out).expect("b"),
-        );
-        let _ = std::fs::remove_file(&out);
-        assert_eq!(b.net.cfg.thresholds, new);
-        assert_ne!(a.net.cfg.thresholds, new);
-        let set = &b.net.cfg.trained["thresholds_set"];
-        assert_eq!(set["reason"], "test");
-        assert_eq!(
-            set["from"]["vel"].as_f64().map(|v| v as f32),
-            Some(a.net.cfg.thresholds.vel)
-        );
-        // The same network: the same scores, sample for sample.
-        let (mut da, mut db) = (
-            LstmDetector::new(a).expect("da"),
-            LstmDetector::new(b).expect("db"),
-        );
-        for k in 0..400 {
-            let t = k as f64 * 0.01;
-            let s = crate::nav::imu::ImuSample::new(
-                t,
-                nalgebra::Vector3::new(0.01 * (t * 3.0).sin(), 0.002, -0.001),
-                nalgebra::Vector3::new(0.3 * (t * 7.0).cos(), 0.05, 9.81),
-            );
-            assert_eq!(da.step(&s).0, db.step(&s).0, "sample {k}");
-        }
-    }
-
-    #[test]
-    fn model_refuses_a_missing_file() {
-        let err = model_cmd(ModelArgs {
-            model: "no/such/model.safetensors".into(),
-            thresholds: None,
-            reason: None,
-            out: None,
-        })
-        .expect_err("missing");
-        assert!(
-            err.to_string().contains("no/such/model.safetensors"),
-            "{err}"
-        );
     }
 }

@@ -1,51 +1,14 @@
-//! `rinsw encode` and `rinsw decode`: a recorded drive to IMU CAN frames (a `candump -L` log),
-//! and any `candump -L` log back to signals with any DBC, as users of cantools expect.
-//!
-//! `decode --csv` writes one row per decoded signal, header `t,bus,id,message,signal,value`:
-//! `t` as written in the log, `bus` the interface, `id` hex with `0x` (3 digits standard, 8
-//! extended), `value` the physical value as a plain decimal number (`raw * factor + offset`
-//! in f64, printed shortest-round-trip like Python's repr; integers with factor 1 and offset 0
-//! exactly), only the signals active for the frame's multiplexer value. Enumerated (`VAL_`)
-//! signals are numbers too: the physical value, which is the raw number when the signal is not
-//! scaled (nearly always), and `raw * factor + offset` when it is, as cantools decodes with
-//! `decode_choices=False`; the text output adds the choice's name. Names are the DBC's full
-//! names (`System*LongSymbol` attributes). Frames the DBC does not know, or with a wrong DLC,
-//! are counted and reported on stderr, never guessed at. CAN FD frames decode like classical
-//! ones.
+//! `rinsw decode`: a candump log decoded with a DBC, as text or CSV.
 
-use crate::can::codec::imu_encoder::ImuEncoder;
-use crate::can::dbc::{Database, Decoded, FrameError, MessageDef};
-use crate::can::log::{self, Iface, LogReader, LogRecord, Policy};
-use crate::can::{id_hex, CanFrame};
-use crate::dataset;
+use super::bus::load_dbc;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use rinsw::can::dbc::{Decoded, FrameError, MessageDef};
+use rinsw::can::log::{LogReader, LogRecord, Policy};
+use rinsw::can::{id_hex, CanFrame};
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
-
-#[derive(Args, Debug)]
-pub struct EncodeArgs {
-    /// A sequence folder (imu.csv + gt.csv, or KAIST Complex Urban).
-    pub sequence: PathBuf,
-    /// Configuration file whose `[can]` mapping and `daemon.input_dbc` are used, so the log is
-    /// what `rinsw run --config` with the same file reads (default: the built-in mapping).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// DBC with the IMU input messages (default: the config's `daemon.input_dbc`, else the
-    /// built-in dbc/rinsw.dbc).
-    #[arg(long)]
-    pub dbc: Option<PathBuf>,
-    /// Output candump -L log.
-    #[arg(short = 'o', long)]
-    pub out: PathBuf,
-    /// Merge this candump -L log's traffic in time order (e.g. a real bus as background).
-    #[arg(long)]
-    pub merge: Option<PathBuf>,
-    /// Interface name written for the IMU frames.
-    #[arg(long, default_value = "can0")]
-    pub iface: String,
-}
+use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct DecodeArgs {
@@ -71,70 +34,7 @@ pub struct DecodeArgs {
     pub out: Option<PathBuf>,
 }
 
-/// Warnings printed in full up to this many; the rest are counted.
-const MAX_WARNINGS_SHOWN: usize = 20;
-
-/// The DBC at `path` or the built-in one, with what loading it left out on stderr.
-fn load_dbc(path: Option<&Path>) -> Result<Database> {
-    let db = Database::load_or_builtin(path)?;
-    if !db.warnings.is_empty() {
-        eprintln!(
-            "{}: {} warning(s) while loading:",
-            db.source,
-            db.warnings.len()
-        );
-        for w in db.warnings.iter().take(MAX_WARNINGS_SHOWN) {
-            eprintln!("  warning: {w}");
-        }
-        if db.warnings.len() > MAX_WARNINGS_SHOWN {
-            eprintln!("  ... and {} more", db.warnings.len() - MAX_WARNINGS_SHOWN);
-        }
-    }
-    Ok(db)
-}
-
-pub fn encode_cmd(a: EncodeArgs) -> Result<()> {
-    let cfg = match &a.config {
-        Some(p) => Some(crate::config::Config::load(Some(p))?),
-        None => None,
-    };
-    let dbc = a
-        .dbc
-        .clone()
-        .or_else(|| cfg.as_ref().and_then(|c| c.daemon.input_dbc.clone()));
-    let db = load_dbc(dbc.as_deref())?;
-    let codec = cfg.map(|c| c.can).unwrap_or_default();
-    let seq = dataset::load(&a.sequence)?;
-    let iface = Iface::new(&a.iface)
-        .with_context(|| format!("interface name '{}': 1-15 printable characters", a.iface))?;
-    let mut enc = ImuEncoder::new(&db, &codec)?;
-    let imu = enc
-        .log_records(&seq.imu, iface)
-        .with_context(|| format!("{}: encoding the IMU samples", seq.name))?;
-    let n_imu = imu.len();
-    let records = match &a.merge {
-        Some(p) => {
-            let (other, reader) = log::read_all(p, Policy::Skip)?;
-            report_skips(&reader);
-            eprintln!("merging {} frames from {}", other.len(), p.display());
-            log::merge(&imu, &other)
-        }
-        None => imu,
-    };
-    log::write_all(&a.out, &records).with_context(|| format!("writing {}", a.out.display()))?;
-    println!(
-        "{}: {} samples -> {} IMU frames ({}), {} frames in total, written to {}",
-        seq.name,
-        seq.imu.len(),
-        n_imu,
-        db.source,
-        records.len(),
-        a.out.display()
-    );
-    Ok(())
-}
-
-fn report_skips<R>(r: &LogReader<R>) {
+pub fn report_skips<R>(r: &LogReader<R>) {
     let s = r.skipped;
     if s.total() > 0 {
         eprintln!(
@@ -315,8 +215,9 @@ fn frame_id(f: &CanFrame) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::can::codec::config::NavEncoderConfig;
-    use crate::can::codec::nav::NavEncoder;
+    use rinsw::can::dbc::Database;
+    use rinsw::can::codec::config::NavEncoderConfig;
+    use rinsw::can::codec::nav::NavEncoder;
 
     /// CSV values: exact integers where nothing is scaled (enumerations too), plain decimals otherwise.
     #[test]
@@ -326,10 +227,10 @@ mod tests {
         let mut data = vec![0u8; 8];
         let sig = |n: &str| m.signal(n).expect("signal");
         sig("Detector")
-            .encode(&mut data, 2.0, crate::can::dbc::Saturation::Raw)
+            .encode(&mut data, 2.0, rinsw::can::dbc::Saturation::Raw)
             .expect("fits");
         sig("NavTime")
-            .encode(&mut data, 1234.5678, crate::can::dbc::Saturation::Raw)
+            .encode(&mut data, 1234.5678, rinsw::can::dbc::Saturation::Raw)
             .expect("fits");
         let mut out = Vec::new();
         m.decode_into(&data, &mut out);
@@ -344,7 +245,7 @@ mod tests {
         let _ = NavEncoder::new(&db, NavEncoderConfig::default()).expect("encoder");
         let tiny = Decoded {
             signal: m.signal_index("NavTime").expect("signal"),
-            raw: crate::can::dbc::Raw::Unsigned(1),
+            raw: rinsw::can::dbc::Raw::Unsigned(1),
             value: 1e-7,
         };
         assert_eq!(format_value(m, &tiny), "0.0000001", "never an exponent");

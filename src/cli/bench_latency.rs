@@ -1,90 +1,21 @@
-//! `rinsw play` (a candump log onto a SocketCAN interface, with its timing) and
-//! `rinsw bench-latency` (CAN in → CAN out latency of the daemon on a live interface).
+//! `rinsw bench-latency`: the daemon's CAN-in -> CAN-out latency against a bare echo on the same interface.
 
-use crate::can::codec::assembler::{ImuAssembler, Outcome};
-use crate::can::codec::config::CodecConfig;
-use crate::can::codec::nav::{NavDecoder, NAV_FRAMES};
-use crate::can::dbc::Database;
-use crate::can::log::{self, Iface, LogRecord, Pace, Policy};
-use crate::can::{socket, CanFrame};
-use crate::daemon::child::DaemonChild;
-use crate::pipeline::InputLimits;
+use super::bus::open_or_explain;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use rinsw::can::codec::assembler::{ImuAssembler, Outcome};
+use rinsw::can::codec::config::CodecConfig;
+use rinsw::can::codec::nav::{NavDecoder, NAV_FRAMES};
+use rinsw::can::dbc::Database;
+use rinsw::can::log::{Iface, LogRecord, Pace};
+use rinsw::can::{socket, CanFrame};
+use rinsw::daemon::child::DaemonChild;
+use rinsw::pipeline::InputLimits;
 use serde::Serialize;
 use std::collections::HashMap;
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
-
-#[derive(Args, Debug)]
-pub struct PlayArgs {
-    /// A candump -L log.
-    pub log: PathBuf,
-    /// SocketCAN interface to send on (all frames, whatever interface the log names).
-    #[arg(long, short = 'i', default_value = "vcan0")]
-    pub interface: String,
-    /// Only the frames the log records on this interface (e.g. can1).
-    #[arg(long)]
-    pub bus: Option<String>,
-    /// The log's own timing, or back to back.
-    #[arg(long, value_enum, default_value_t = Pace::Original)]
-    pub pace: Pace,
-}
-
-pub fn play_cmd(a: PlayArgs) -> Result<()> {
-    let (mut records, reader) = log::read_all(&a.log, Policy::Skip)?;
-    if reader.skipped.total() > 0 {
-        eprintln!(
-            "{}: {} lines skipped (malformed, remote or error frames)",
-            a.log.display(),
-            reader.skipped.total()
-        );
-    }
-    if let Some(bus) = &a.bus {
-        records.retain(|r| r.iface.as_str() == bus);
-    }
-    let sock = open_or_explain(&a.interface)?;
-    let stop = stop_on_signals()?;
-    let stats = socket::play(&sock, &records, a.pace, &stop)
-        .with_context(|| format!("sending on {}", a.interface))?;
-    println!(
-        "{}: {} of {} frames sent on {} ({} ENOBUFS retries, {} unsendable, at most {:.1} ms late)",
-        a.log.display(),
-        stats.sent,
-        records.len(),
-        a.interface,
-        stats.retries,
-        stats.unsendable,
-        stats.max_late_s * 1e3
-    );
-    if stats.fd_refused > 0 {
-        eprintln!(
-            "{}: {} CAN FD frames refused: the interface carries classical CAN only \
-             (vcan: `ip link set {0} mtu 72`; a controller: `ip link set {0} type can ... fd on`)",
-            a.interface, stats.fd_refused
-        );
-    }
-    Ok(())
-}
-
-fn open_or_explain(ifname: &str) -> Result<socketcan::CanFdSocket> {
-    use socketcan::Socket;
-    if !socket::interface_present(ifname) {
-        bail!(
-            "no interface {ifname}: create it with `sudo vcan-scripts/setup-vcan.sh` (needs a kernel with vcan), \
-             or run the vcan suite in a VM with `vcan-scripts/run-tests.sh`"
-        );
-    }
-    socketcan::CanFdSocket::open(ifname).with_context(|| format!("opening {ifname}"))
-}
-
-fn stop_on_signals() -> Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
-    crate::daemon::run::install_signal_handlers(&stop)?;
-    Ok(stop)
-}
 
 #[derive(Args, Debug)]
 pub struct BenchLatencyArgs {
@@ -261,9 +192,9 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
     let db = Database::builtin()?;
 
     // Traffic: a simulated drive that starts with a stop (the daemon initialises on it).
-    let scenario = crate::sim::urban_drive(a.seconds.max(20.0), 7)?;
-    let drive = crate::sim::simulate(&scenario, 100.0, &crate::sim::ImuErrors::mti300(), 7)?;
-    let mut enc = crate::can::codec::imu_encoder::ImuEncoder::new(&db, &CodecConfig::default())?;
+    let scenario = rinsw::sim::urban_drive(a.seconds.max(20.0), 7)?;
+    let drive = rinsw::sim::simulate(&scenario, 100.0, &rinsw::sim::ImuErrors::mti300(), 7)?;
+    let mut enc = rinsw::can::codec::imu_encoder::ImuEncoder::new(&db, &CodecConfig::default())?;
     let iface = Iface::new("can0").context("interface name")?;
     let n = ((a.seconds * 100.0) as usize).min(drive.imu.len());
     let records: Vec<LogRecord> = enc.log_records(&drive.imu[..n], iface)?;
@@ -291,7 +222,7 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
             .input_ids()
             .collect();
     ids.extend(
-        crate::can::codec::nav::NavEncoder::new(&db, Default::default())?
+        rinsw::can::codec::nav::NavEncoder::new(&db, Default::default())?
             .ids()
             .iter()
             .map(|&id| (id, false)),
@@ -348,11 +279,11 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::can::codec::imu_encoder::ImuEncoder;
-    use crate::can::codec::nav::NavEncoder;
-    use crate::nav::imu::ImuSample;
-    use crate::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
     use nalgebra::Vector3;
+    use rinsw::can::codec::imu_encoder::ImuEncoder;
+    use rinsw::can::codec::nav::NavEncoder;
+    use rinsw::nav::imu::ImuSample;
+    use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
 
     /// Input groups and their output cycles, interleaved as on a bus, with known delays.
     #[test]
@@ -362,7 +293,7 @@ mod tests {
         let mut nav = NavEncoder::new(&db, Default::default()).expect("nav encoder");
         let mut pipeline = Pipeline::new(
             PipelineConfig::default(),
-            Box::new(crate::detector::NoDetector),
+            Box::new(rinsw::detector::NoDetector),
             InitMode::Stop(InitPose::Fixed {
                 yaw: 0.0,
                 position: Vector3::zeros(),
@@ -384,7 +315,7 @@ mod tests {
             let cycle = nav.encode(
                 &out,
                 pipeline.counters(),
-                crate::detector::spec::DetectorKind::None,
+                rinsw::detector::DetectorKind::None,
             );
             if k == 2 {
                 continue; // an output cycle lost on the bus

@@ -9,6 +9,7 @@
 //! anywhere); `vcan-scripts/run-tests.sh` sets RINSW_VCAN_REQUIRED=1, under which a missing
 //! interface fails, and runs them on this kernel or inside a VM.
 
+#[path = "../../../tests/fd_imu/mod.rs"]
 mod fd_imu;
 
 use rinsw::can::codec::assembler::Outcome;
@@ -475,12 +476,14 @@ fn replay_of_a_real_drive_with_bus_background_matches_offline() {
 
     let daemon = start_daemon(&dir, "daemon");
     let listener = listen();
-    let out = Command::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("vcan-scripts/replay.sh"))
-        .arg(&log)
-        .arg(IF)
-        .env("RINSW", env!("CARGO_BIN_EXE_rinsw"))
-        .output()
-        .expect("replay.sh");
+    let out = Command::new(
+        Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")).join("vcan-scripts/replay.sh"),
+    )
+    .arg(&log)
+    .arg(IF)
+    .env("RINSW", env!("CARGO_BIN_EXE_rinsw"))
+    .output()
+    .expect("replay.sh");
     let player = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
