@@ -1,5 +1,6 @@
 //! The reports of the offline commands: Table I (`eval`, `replay`, `demo`), the slip feed's
-//! table beside it, and the per-sample CSV of `replay`. Plain text and CSV built from the
+//! table beside it, the per-sample CSV of `replay`, and Table II of the detectors
+//! ([`detectors`]: `detector-eval`, its threshold sweep, `loio`). Plain text and CSV built from the
 //! runs, no I/O of their own beyond the writer they are given.
 
 use crate::dataset::Sequence;
@@ -12,6 +13,8 @@ use crate::replay::{InitChoice, Method, Run};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::io::{self, Write};
+
+pub mod detectors;
 
 /// One evaluated row of Table I.
 #[derive(Debug, Clone, Serialize)]

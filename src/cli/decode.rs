@@ -215,9 +215,9 @@ fn frame_id(f: &CanFrame) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rinsw::can::dbc::Database;
     use rinsw::can::codec::config::NavEncoderConfig;
     use rinsw::can::codec::nav::NavEncoder;
+    use rinsw::can::dbc::Database;
 
     /// CSV values: exact integers where nothing is scaled (enumerations too), plain decimals otherwise.
     #[test]

@@ -6,10 +6,9 @@ use rinsw::dataset::labels::LabelConfig;
 use rinsw::dataset::{self, Sequence};
 use rinsw::detector::grid::{default_gammas, grid_search, DEFAULT_WINDOWS};
 use rinsw::detector::lstm::{LstmDetector, Model};
-use rinsw::detector::score::{
-    best_precision, fixed3, format_table, sweep_thresholds, Confusion, DetectorRow, Truth,
-};
+use rinsw::detector::score::{sweep_thresholds, Confusion, Truth};
 use rinsw::detector::Profile;
+use rinsw::report::detectors::{format_sweep, format_table, DetectorRow};
 use serde::Serialize;
 use std::path::PathBuf;
 
@@ -33,9 +32,6 @@ pub struct DetectorEvalArgs {
     #[arg(long)]
     pub sweep: bool,
 }
-
-/// Recalls at which `--sweep` reports the best precision.
-const SWEEP_RECALLS: [f64; 4] = [0.5, 0.7, 0.8, 0.9];
 
 pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
     let model_path = a
@@ -248,66 +244,4 @@ pub fn evaluate_model(
         }
     }
     Ok(ev)
-}
-
-/// The `--sweep` table: one row per threshold, precision / recall per profile, then the best
-/// precision at each of [`SWEEP_RECALLS`] with the threshold that gives it.
-fn format_sweep(sweeps: &[(Profile, Vec<(f32, Confusion)>)]) -> String {
-    let pr = |c: &Confusion| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()));
-    let mut out = String::from("LSTM threshold sweep, precision / recall\nthreshold");
-    for (p, _) in sweeps {
-        out += &format!(" | {:<13}", p.short());
-    }
-    out.push('\n');
-    let n = sweeps.first().map_or(0, |(_, pts)| pts.len());
-    for i in 0..n {
-        out += &format!("{:<9.2}", sweeps[0].1[i].0);
-        for (_, pts) in sweeps {
-            out += &format!(" | {:<13}", pr(&pts[i].1));
-        }
-        out.push('\n');
-    }
-    for r in SWEEP_RECALLS {
-        out += &format!("best precision at recall ≥ {r}:");
-        for (p, pts) in sweeps {
-            match best_precision(pts, r) {
-                Some((th, c)) => out += &format!(" {p} {:.3} (at {th:.2})", c.precision()),
-                None => out += &format!(" {p} -"),
-            }
-        }
-        out.push('\n');
-    }
-    out
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn c(tp: u64, fp: u64, fn_: u64) -> Confusion {
-        Confusion {
-            tp,
-            fp,
-            tn: 100,
-            fn_,
-        }
-    }
-
-    #[test]
-    fn the_sweep_table_has_a_row_per_threshold_and_the_best_precisions() {
-        // Low threshold: everything found, many false alarms; high: few found, none false.
-        let vel = vec![(0.1, c(10, 10, 0)), (0.5, c(8, 1, 2)), (0.9, c(2, 0, 8))];
-        let ang = vec![(0.1, c(0, 0, 0)), (0.5, c(0, 0, 0)), (0.9, c(0, 0, 0))];
-        let text = format_sweep(&[(Profile::Vel, vel), (Profile::Ang, ang)]);
-        let lines: Vec<&str> = text.lines().collect();
-        assert_eq!(lines.len(), 2 + 3 + SWEEP_RECALLS.len(), "{text}");
-        assert!(lines[1].contains("vel") && lines[1].contains("ang"));
-        assert!(lines[2].starts_with("0.10") && lines[2].contains("0.500 / 1.000"));
-        assert!(lines[3].contains("0.889 / 0.800"), "{}", lines[3]);
-        assert!(lines[4].contains("1.000 / 0.200") && lines[4].contains("- / -"));
-        // Recall ≥ 0.5 and 0.7 and 0.8: 0.5 is best (0.889); ≥ 0.9: only 0.1 (0.500).
-        assert!(lines[5].contains("vel 0.889 (at 0.50)") && lines[5].contains("ang -"));
-        assert!(lines[7].contains("vel 0.889 (at 0.50)"));
-        assert!(lines[8].contains("vel 0.500 (at 0.10)"), "{}", lines[8]);
-    }
 }

@@ -21,10 +21,10 @@ use rinsw::detector::amvd::{Alignment, Statistic};
 use rinsw::detector::grid::{
     best_f1, default_gammas, grid_search, grid_table_in, WindowUnit, DEFAULT_WINDOWS,
 };
-use rinsw::detector::score::{best_precision, fixed3, Confusion, Truth};
+use rinsw::detector::score::{best_precision, Truth};
 use rinsw::detector::train::TrainConfig;
 use rinsw::detector::Profile;
-use serde::Serialize;
+use rinsw::report::detectors::{format_loio_table, HeldOut};
 use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
@@ -81,24 +81,6 @@ pub fn training_config(seed: u64, max_epochs: usize, minutes: f64) -> TrainConfi
 
 /// Recalls at which the table reports the LSTM's best precision.
 const RECALLS: [f64; 3] = [0.5, 0.8, 0.9];
-
-#[derive(Debug, Clone, Serialize)]
-struct HeldOut {
-    imu: String,
-    scored: Vec<String>,
-    stop_samples: u64,
-    lstm: Confusion,
-    lstm_threshold: f32,
-    /// (recall floor, best precision, its threshold).
-    lstm_best: Vec<(f64, Option<(f64, f32)>)>,
-    fair_amvd: Option<(String, Confusion)>,
-    ideal_amvd: Option<(String, Confusion)>,
-    /// The LSTM's best precision at a recall at least the fair AMVD's, and its threshold.
-    lstm_at_fair_recall: Option<(f64, f32)>,
-    /// The best F1 of the LSTM over its thresholds.
-    lstm_best_f1: f64,
-    model: String,
-}
 
 fn load_source(root: &Path, source: &str) -> Result<Vec<Sequence>> {
     let dir = root.join(source);
@@ -157,7 +139,7 @@ pub fn loio_cmd(a: LoioArgs) -> Result<()> {
         }
         results.push(score_held_out(held, &model, &scored, &train)?);
     }
-    let table = format_table(&results);
+    let table = format_loio_table(&results);
     print!("{table}");
     std::fs::write(a.out.join("table.md"), &table)?;
     std::fs::write(
@@ -312,50 +294,6 @@ fn score_held_out(
         ideal_amvd,
         model: model.display().to_string(),
     })
-}
-
-fn format_table(results: &[HeldOut]) -> String {
-    let pr = |c: &Confusion| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()));
-    let mut out = String::from(
-        "Table II, zero velocity, leave one IMU out: precision / recall on the left-out IMU's drives with stops\n\n\
-         | left out | drives (stop samples) | LSTM at its threshold | LSTM best P at R ≥ 0.5 / 0.8 / 0.9 | fair AMVD | LSTM best P at the fair AMVD's recall | ideal AMVD | best F1: LSTM / fair / ideal |\n\
-         |---|---|---|---|---|---|---|---|\n",
-    );
-    for r in results {
-        let best: Vec<String> = r
-            .lstm_best
-            .iter()
-            .map(|(_, b)| b.map_or("–".into(), |(p, th)| format!("{p:.3} (at {th:.2})")))
-            .collect();
-        let amvd = |a: &Option<(String, Confusion)>| {
-            a.as_ref()
-                .map_or("–".into(), |(name, c)| format!("{} ({name})", pr(c)))
-        };
-        let f1 = |a: &Option<(String, Confusion)>| {
-            a.as_ref().map_or("–".into(), |(_, c)| {
-                fixed3(if c.f1().is_nan() { 0.0 } else { c.f1() })
-            })
-        };
-        out += &format!(
-            "| {} | {} ({}) | {} (at {:.2}) | {} | {} | {} | {} | {:.3} / {} / {} |\n",
-            r.imu,
-            r.scored.len(),
-            r.stop_samples,
-            pr(&r.lstm),
-            r.lstm_threshold,
-            best.join(" / "),
-            amvd(&r.fair_amvd),
-            r.lstm_at_fair_recall
-                .map_or("– (the fair AMVD finds no stop)".into(), |(p, th)| {
-                    format!("{p:.3} (at {th:.2})")
-                }),
-            amvd(&r.ideal_amvd),
-            r.lstm_best_f1,
-            f1(&r.fair_amvd),
-            f1(&r.ideal_amvd),
-        );
-    }
-    out
 }
 
 #[cfg(test)]

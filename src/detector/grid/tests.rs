@@ -3,9 +3,10 @@ use crate::dataset::labels::{LabelConfig, Labels};
 use crate::dataset::Rejections;
 use crate::detector::amvd::tests::{detector, stop_and_go};
 use crate::detector::amvd::ClassicalConfig;
-use crate::detector::score::{confusion, format_table, predict, DetectorRow};
+use crate::detector::score::{confusion, predict};
 use crate::detector::Thresholds;
 use crate::nav::imu::{ImuSample, MotionFlags};
+use crate::report::detectors::{format_table, DetectorRow};
 use std::path::{Path, PathBuf};
 
 fn sequence(name: &str, imu: Vec<ImuSample>) -> Sequence {

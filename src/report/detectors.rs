@@ -1,0 +1,390 @@
+//! Table II of the paper: per motion profile, each detector's true / false positives and
+//! negatives, precision and recall (`rinsw detector-eval`), and the LSTM's threshold sweep.
+
+use crate::detector::score::{best_precision, Confusion};
+use crate::detector::Profile;
+use serde::Serialize;
+
+/// Recalls at which `--sweep` reports the best precision.
+pub const SWEEP_RECALLS: [f64; 4] = [0.5, 0.7, 0.8, 0.9];
+
+/// One column of Table II: a detector's confusion on one profile.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectorRow {
+    /// "LSTM", "ideal AMVD (W=100, γ=1e-3)", ...
+    pub name: String,
+    pub profile: Profile,
+    pub confusion: Confusion,
+}
+
+/// JSON form: `{"name","profile","tp","fp","tn","fn","precision","recall"}` (precision and
+/// recall are `null` where undefined).
+impl Serialize for DetectorRow {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        #[derive(Serialize)]
+        struct Row<'a> {
+            name: &'a str,
+            profile: Profile,
+            tp: u64,
+            fp: u64,
+            tn: u64,
+            #[serde(rename = "fn")]
+            fn_: u64,
+            precision: Option<f64>,
+            recall: Option<f64>,
+        }
+        let c = &self.confusion;
+        let defined = |x: f64| x.is_finite().then_some(x);
+        Row {
+            name: &self.name,
+            profile: self.profile,
+            tp: c.tp,
+            fp: c.fp,
+            tn: c.tn,
+            fn_: c.fn_,
+            precision: defined(c.precision()),
+            recall: defined(c.recall()),
+        }
+        .serialize(s)
+    }
+}
+
+/// Table II of the paper, one block per profile (in [`Profile::ALL`] order) with one column per
+/// detector (in the order of `rows`):
+///
+/// ```text
+/// zero velocity              | ideal AMVD (W=100, γ=1e-3) | LSTM
+/// ---------------------------+----------------------------+-----------
+/// true positive / false pos. | 470000 / 4000              | ...
+/// true negative / false neg. | 160000 / 10000             | ...
+/// precision / recall         | 0.992 / 0.979              | ...
+/// ```
+pub fn format_table(rows: &[DetectorRow]) -> String {
+    let mut out = String::new();
+    for profile in Profile::ALL {
+        let cols: Vec<&DetectorRow> = rows.iter().filter(|r| r.profile == profile).collect();
+        if cols.is_empty() {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push('\n');
+        }
+        let mut lines: Vec<Vec<String>> = vec![vec![profile.name().to_string()]];
+        lines[0].extend(cols.iter().map(|r| r.name.clone()));
+        let pair = |f: &dyn Fn(&Confusion) -> String| -> Vec<String> {
+            cols.iter().map(|r| f(&r.confusion)).collect()
+        };
+        let mut add = |label: &str, cells: Vec<String>| {
+            let mut line = vec![label.to_string()];
+            line.extend(cells);
+            lines.push(line);
+        };
+        add(
+            "true positive / false pos.",
+            pair(&|c| format!("{} / {}", c.tp, c.fp)),
+        );
+        add(
+            "true negative / false neg.",
+            pair(&|c| format!("{} / {}", c.tn, c.fn_)),
+        );
+        add(
+            "precision / recall",
+            pair(&|c| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()))),
+        );
+        let width = |j: usize| {
+            lines
+                .iter()
+                .map(|l| l[j].chars().count())
+                .max()
+                .unwrap_or(0)
+        };
+        let widths: Vec<usize> = (0..lines[0].len()).map(width).collect();
+        for (i, line) in lines.iter().enumerate() {
+            let cells: Vec<String> = line
+                .iter()
+                .zip(&widths)
+                .map(|(cell, &w)| format!("{cell}{}", " ".repeat(w - cell.chars().count())))
+                .collect();
+            out.push_str(cells.join(" | ").trim_end());
+            out.push('\n');
+            if i == 0 {
+                let rule: Vec<String> = widths.iter().map(|&w| "-".repeat(w)).collect();
+                out.push_str(&rule.join("-+-"));
+                out.push('\n');
+            }
+        }
+    }
+    out
+}
+
+/// Three decimals, or "-" where the value is undefined (NaN).
+pub fn fixed3(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:.3}")
+    } else {
+        "-".to_string()
+    }
+}
+
+/// The `--sweep` table: one row per threshold, precision / recall per profile, then the best
+/// precision at each of [`SWEEP_RECALLS`] with the threshold that gives it.
+pub fn format_sweep(sweeps: &[(Profile, Vec<(f32, Confusion)>)]) -> String {
+    let pr = |c: &Confusion| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()));
+    let mut out = String::from("LSTM threshold sweep, precision / recall\nthreshold");
+    for (p, _) in sweeps {
+        out += &format!(" | {:<13}", p.short());
+    }
+    out.push('\n');
+    let n = sweeps.first().map_or(0, |(_, pts)| pts.len());
+    for i in 0..n {
+        out += &format!("{:<9.2}", sweeps[0].1[i].0);
+        for (_, pts) in sweeps {
+            out += &format!(" | {:<13}", pr(&pts[i].1));
+        }
+        out.push('\n');
+    }
+    for r in SWEEP_RECALLS {
+        out += &format!("best precision at recall ≥ {r}:");
+        for (p, pts) in sweeps {
+            match best_precision(pts, r) {
+                Some((th, c)) => out += &format!(" {p} {:.3} (at {th:.2})", c.precision()),
+                None => out += &format!(" {p} -"),
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// One row of the leave-one-IMU-out Table II (`rinsw loio`): the LSTM trained without this IMU,
+/// scored on its drives with stops, beside the fair and the ideal AMVD.
+#[derive(Debug, Clone, Serialize)]
+pub struct HeldOut {
+    pub imu: String,
+    pub scored: Vec<String>,
+    pub stop_samples: u64,
+    pub lstm: Confusion,
+    pub lstm_threshold: f32,
+    /// (recall floor, best precision, its threshold).
+    pub lstm_best: Vec<(f64, Option<(f64, f32)>)>,
+    pub fair_amvd: Option<(String, Confusion)>,
+    pub ideal_amvd: Option<(String, Confusion)>,
+    /// The LSTM's best precision at a recall at least the fair AMVD's, and its threshold.
+    pub lstm_at_fair_recall: Option<(f64, f32)>,
+    /// The best F1 of the LSTM over its thresholds.
+    pub lstm_best_f1: f64,
+    pub model: String,
+}
+
+/// The leave-one-IMU-out Table II, as markdown (models/README.md).
+pub fn format_loio_table(results: &[HeldOut]) -> String {
+    let pr = |c: &Confusion| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()));
+    let mut out = String::from(
+        "Table II, zero velocity, leave one IMU out: precision / recall on the left-out IMU's drives with stops\n\n\
+         | left out | drives (stop samples) | LSTM at its threshold | LSTM best P at R ≥ 0.5 / 0.8 / 0.9 | fair AMVD | LSTM best P at the fair AMVD's recall | ideal AMVD | best F1: LSTM / fair / ideal |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    for r in results {
+        let best: Vec<String> = r
+            .lstm_best
+            .iter()
+            .map(|(_, b)| b.map_or("–".into(), |(p, th)| format!("{p:.3} (at {th:.2})")))
+            .collect();
+        let amvd = |a: &Option<(String, Confusion)>| {
+            a.as_ref()
+                .map_or("–".into(), |(name, c)| format!("{} ({name})", pr(c)))
+        };
+        let f1 = |a: &Option<(String, Confusion)>| {
+            a.as_ref().map_or("–".into(), |(_, c)| {
+                fixed3(if c.f1().is_nan() { 0.0 } else { c.f1() })
+            })
+        };
+        out += &format!(
+            "| {} | {} ({}) | {} (at {:.2}) | {} | {} | {} | {} | {:.3} / {} / {} |\n",
+            r.imu,
+            r.scored.len(),
+            r.stop_samples,
+            pr(&r.lstm),
+            r.lstm_threshold,
+            best.join(" / "),
+            amvd(&r.fair_amvd),
+            r.lstm_at_fair_recall
+                .map_or("– (the fair AMVD finds no stop)".into(), |(p, th)| {
+                    format!("{p:.3} (at {th:.2})")
+                }),
+            amvd(&r.ideal_amvd),
+            r.lstm_best_f1,
+            f1(&r.fair_amvd),
+            f1(&r.ideal_amvd),
+        );
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn c(tp: u64, fp: u64, fn_: u64) -> Confusion {
+        Confusion {
+            tp,
+            fp,
+            tn: 100,
+            fn_,
+        }
+    }
+
+    #[test]
+    fn the_sweep_table_has_a_row_per_threshold_and_the_best_precisions() {
+        // Low threshold: everything found, many false alarms; high: few found, none false.
+        let vel = vec![(0.1, c(10, 10, 0)), (0.5, c(8, 1, 2)), (0.9, c(2, 0, 8))];
+        let ang = vec![(0.1, c(0, 0, 0)), (0.5, c(0, 0, 0)), (0.9, c(0, 0, 0))];
+        let text = format_sweep(&[(Profile::Vel, vel), (Profile::Ang, ang)]);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 2 + 3 + SWEEP_RECALLS.len(), "{text}");
+        assert!(lines[1].contains("vel") && lines[1].contains("ang"));
+        assert!(lines[2].starts_with("0.10") && lines[2].contains("0.500 / 1.000"));
+        assert!(lines[3].contains("0.889 / 0.800"), "{}", lines[3]);
+        assert!(lines[4].contains("1.000 / 0.200") && lines[4].contains("- / -"));
+        // Recall ≥ 0.5 and 0.7 and 0.8: 0.5 is best (0.889); ≥ 0.9: only 0.1 (0.500).
+        assert!(lines[5].contains("vel 0.889 (at 0.50)") && lines[5].contains("ang -"));
+        assert!(lines[7].contains("vel 0.889 (at 0.50)"));
+        assert!(lines[8].contains("vel 0.500 (at 0.10)"), "{}", lines[8]);
+    }
+
+    #[test]
+    fn json_rows_use_the_table_field_names() {
+        let row = DetectorRow {
+            name: "ideal AMVD (W=100, γ=1e-3)".into(),
+            profile: Profile::Vel,
+            confusion: Confusion {
+                tp: 3,
+                fp: 1,
+                tn: 5,
+                fn_: 0,
+            },
+        };
+        let v: serde_json::Value = serde_json::to_value(&row).expect("serialises");
+        assert_eq!(v["name"], "ideal AMVD (W=100, γ=1e-3)");
+        assert_eq!(v["profile"], "vel");
+        assert_eq!((v["tp"].as_u64(), v["fp"].as_u64()), (Some(3), Some(1)));
+        assert_eq!((v["tn"].as_u64(), v["fn"].as_u64()), (Some(5), Some(0)));
+        assert_eq!(v["precision"].as_f64(), Some(0.75));
+        assert_eq!(v["recall"].as_f64(), Some(1.0));
+        let keys: Vec<&str> = v
+            .as_object()
+            .map(|o| o.keys().map(String::as_str).collect())
+            .unwrap_or_default();
+        assert_eq!(keys.len(), 8, "{keys:?}");
+        // Undefined ratios are null, not an invalid NaN.
+        let empty = DetectorRow {
+            confusion: Confusion::default(),
+            ..row
+        };
+        let v: serde_json::Value = serde_json::to_value(&empty).expect("serialises");
+        assert!(v["precision"].is_null() && v["recall"].is_null());
+        let c: Confusion =
+            serde_json::from_str(r#"{"tp":1,"fp":2,"tn":3,"fn":4}"#).expect("parses");
+        assert_eq!(c.fn_, 4);
+    }
+
+    #[test]
+    fn table_has_one_block_per_profile_and_one_column_per_detector() {
+        let c = Confusion {
+            tp: 470_000,
+            fp: 4_000,
+            tn: 160_000,
+            fn_: 10_000,
+        };
+        let rows = vec![
+            DetectorRow {
+                name: "ideal AMVD (W=100, γ=1e-3)".into(),
+                profile: Profile::Vel,
+                confusion: c,
+            },
+            DetectorRow {
+                name: "LSTM".into(),
+                profile: Profile::Vel,
+                confusion: Confusion::default(),
+            },
+            DetectorRow {
+                name: "ARE".into(),
+                profile: Profile::Ang,
+                confusion: c,
+            },
+        ];
+        let table = format_table(&rows);
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines.len(), 11, "{table}");
+        assert!(lines[0].starts_with("zero velocity ") && lines[0].ends_with("| LSTM"));
+        assert!(lines[2].contains("| 470000 / 4000 "), "{table}");
+        assert!(lines[3].contains("| 160000 / 10000 "), "{table}");
+        assert!(lines[4].contains("| 0.992 / 0.979 ") && lines[4].ends_with("| - / -"));
+        assert!(lines[6].starts_with("zero angular velocity"));
+        // Columns line up although γ is not ASCII.
+        let bar = |l: &str| l.chars().position(|ch| ch == '|');
+        assert!([2, 3, 4].iter().all(|&i| bar(lines[i]) == bar(lines[0])));
+        let second = |l: &str| l.chars().enumerate().filter(|&(_, ch)| ch == '|').nth(1);
+        assert!([2, 3, 4]
+            .iter()
+            .all(|&i| second(lines[i]) == second(lines[0])));
+        assert_eq!(format_table(&[]), "");
+    }
+
+    #[test]
+    fn the_leave_one_out_table_prints_each_imu_s_numbers() {
+        let conf = |tp, fp, fn_| Confusion {
+            tp,
+            fp,
+            tn: 500,
+            fn_,
+        };
+        let row = |imu: &str, lstm: Confusion, fair: Option<Confusion>| HeldOut {
+            imu: imu.into(),
+            scored: vec!["a".into(), "b".into()],
+            stop_samples: lstm.tp + lstm.fn_,
+            lstm,
+            lstm_threshold: 0.8,
+            lstm_best: vec![(0.5, Some((0.9, 0.3))), (0.8, None), (0.9, None)],
+            fair_amvd: fair.map(|c| ("W=0.2 s".to_string(), c)),
+            ideal_amvd: Some(("W=0.1 s".to_string(), conf(90, 1, 10))),
+            lstm_at_fair_recall: fair.map(|_| (0.95, 0.5)),
+            lstm_best_f1: 0.91,
+            model: "m".into(),
+        };
+        let rows = [
+            row("wid", conf(80, 20, 20), Some(conf(50, 5, 50))),
+            row("vn100", conf(30, 0, 70), None),
+        ];
+        let text = format_loio_table(&rows);
+        let lines: Vec<&str> = text.lines().filter(|l| l.starts_with("| ")).collect();
+        assert_eq!(
+            lines.len(),
+            1 + rows.len(),
+            "header and one row per IMU:\n{text}"
+        );
+        for (line, r) in lines[1..].iter().zip(&rows) {
+            let cells: Vec<&str> = line
+                .split(" | ")
+                .map(|c| c.trim_matches(['|', ' ']))
+                .collect();
+            assert_eq!(cells[0], r.imu);
+            assert_eq!(cells[1], format!("{} ({})", r.scored.len(), r.stop_samples));
+            let (p, rc) = (r.lstm.precision(), r.lstm.recall());
+            assert_eq!(cells[2], format!("{p:.3} / {rc:.3} (at 0.80)"));
+            assert_eq!(cells[3], "0.900 (at 0.30) / – / –");
+            match &r.fair_amvd {
+                Some((name, c)) => {
+                    let want = format!("{:.3} / {:.3} ({name})", c.precision(), c.recall());
+                    assert_eq!(cells[4], want);
+                    assert_eq!(cells[5], "0.950 (at 0.50)");
+                }
+                None => {
+                    assert_eq!(cells[4], "–");
+                    assert!(cells[5].contains("finds no stop"), "{}", cells[5]);
+                }
+            }
+            assert!(cells[7].starts_with("0.910 / "), "{}", cells[7]);
+        }
+    }
+}
