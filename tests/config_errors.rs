@@ -45,6 +45,31 @@ impl Drop for TempFile {
 }
 
 #[test]
+fn real_time_settings_out_of_range_are_refused_by_key() {
+    let m = msg("[daemon.realtime]\npriority = 100\n");
+    assert!(
+        m.contains("daemon.realtime.priority") && m.contains("1-99"),
+        "{m}"
+    );
+    let m = msg("[daemon.realtime]\ncpus = [0, 5000]\n");
+    assert!(
+        m.contains("daemon.realtime.cpus") && m.contains("CPU 5000"),
+        "{m}"
+    );
+    let m = msg("[daemon.realtime]\nlock_memory = \"yes\"\n");
+    assert!(m.contains("daemon.realtime.lock_memory"), "{m}");
+    let ok = Config::load_with_env(
+        None,
+        [(
+            "RINSW_DAEMON__REALTIME__PRIORITY".to_string(),
+            "20".to_string(),
+        )],
+    )
+    .expect("a priority from the environment");
+    assert_eq!(ok.daemon.realtime.priority, 20);
+}
+
+#[test]
 fn a_moved_key_names_its_new_place() {
     let m = msg("[can]\nmax_gyro = 35.0\n");
     assert_eq!(

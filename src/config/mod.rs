@@ -23,6 +23,7 @@ mod tree;
 mod validate;
 
 use crate::can::codec::config::{CodecConfig, NavEncoderConfig};
+use crate::daemon::realtime::RealtimeConfig;
 use crate::detector::amvd::ClassicalConfig;
 use crate::detector::lstm::StreamWeights;
 use crate::detector::spec::DetectorSpec;
@@ -87,6 +88,8 @@ pub struct DaemonConfig {
     /// Ping the systemd watchdog from the pipeline thread when systemd asks for it
     /// (`WatchdogSec=`); without systemd this does nothing either way.
     pub watchdog: bool,
+    /// SCHED_FIFO, mlockall, CPU affinity of the hot path (`daemon::realtime`); all off.
+    pub realtime: RealtimeConfig,
 }
 
 impl Default for DaemonConfig {
@@ -104,6 +107,7 @@ impl Default for DaemonConfig {
             retry_initial_ms: 100,
             retry_max_ms: 5000,
             watchdog: true,
+            realtime: RealtimeConfig::default(),
         }
     }
 }

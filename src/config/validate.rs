@@ -30,6 +30,25 @@ pub(super) fn check(c: &Config) -> Vec<(String, String)> {
         );
     }
     v.positive("daemon.state_period_s", d.state_period_s, "seconds");
+    let rt = &d.realtime;
+    if rt.priority > crate::daemon::realtime::MAX_PRIORITY {
+        v.bad(
+            "daemon.realtime.priority",
+            format!(
+                "must be 0 (off) or a SCHED_FIFO priority 1-99, got {}",
+                rt.priority
+            ),
+        );
+    }
+    if let Some(c) = rt.cpus.iter().find(|&&c| c >= libc::CPU_SETSIZE as usize) {
+        v.bad(
+            "daemon.realtime.cpus",
+            format!(
+                "CPU {c} is beyond the {} an affinity mask holds",
+                libc::CPU_SETSIZE
+            ),
+        );
+    }
     if d.retry_initial_ms == 0 {
         v.bad("daemon.retry_initial_ms", "must be at least 1 ms".into());
     }

@@ -1,6 +1,7 @@
 pub mod child;
 pub mod gateway;
 pub mod notify;
+pub mod realtime;
 pub mod run;
 pub mod state;
 pub mod state_writer;

@@ -145,6 +145,12 @@ fn log_warnings(db: &Database) {
 /// Run until the input ends (logs) or a signal arrives (sockets).
 pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Result<Summary> {
     let (mut gateway, warm) = build_gateway(cfg)?;
+    let realtime = cfg.daemon.realtime.clone();
+    match realtime.apply_to_process() {
+        Ok(()) if realtime.lock_memory => tracing::info!("real-time: memory locked (mlockall)"),
+        Ok(()) => {}
+        Err(e) => tracing::warn!("real-time: {e}; going on without it"),
+    }
     // (First of the threads: a failure to start it leaves none of the others running.)
     let states = StateWriter::spawn(cfg.daemon.state_file.clone())?;
     let stop = Arc::new(AtomicBool::new(false));
@@ -157,23 +163,31 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
         let stop = stop.clone();
         let retry = (cfg.daemon.retry_initial_ms, cfg.daemon.retry_max_ms);
         let input = input.clone();
+        let realtime = realtime.clone();
         std::thread::Builder::new()
             .name("rinsw-reader".into())
-            .spawn(move || match input {
-                Endpoint::Log(p) => {
-                    read_log(&p, pace, &in_tx, &stop).map(|()| InputCounters::default())
+            .spawn(move || {
+                realtime.apply_and_log("rinsw-reader");
+                match input {
+                    Endpoint::Log(p) => {
+                        read_log(&p, pace, &in_tx, &stop).map(|()| InputCounters::default())
+                    }
+                    Endpoint::Socket(ifname) => read_socket(&ifname, &ids, retry, &in_tx, &stop),
                 }
-                Endpoint::Socket(ifname) => read_socket(&ifname, &ids, retry, &in_tx, &stop),
             })?
     };
     let writer = {
         let stop = stop.clone();
         let retry = (cfg.daemon.retry_initial_ms, cfg.daemon.retry_max_ms);
+        let realtime = realtime.clone();
         std::thread::Builder::new()
             .name("rinsw-writer".into())
-            .spawn(move || match output {
-                Endpoint::Log(p) => write_log(&p, out_rx).map(|()| OutputCounters::default()),
-                Endpoint::Socket(ifname) => write_socket(&ifname, retry, out_rx, &stop),
+            .spawn(move || {
+                realtime.apply_and_log("rinsw-writer");
+                match output {
+                    Endpoint::Log(p) => write_log(&p, out_rx).map(|()| OutputCounters::default()),
+                    Endpoint::Socket(ifname) => write_socket(&ifname, retry, out_rx, &stop),
+                }
             })?
     };
 
@@ -181,6 +195,9 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
         warm_start: warm,
         ..Summary::default()
     };
+    // The pipeline runs on this thread, last to take the settings: the threads started
+    // above (state writer, signals) keep the normal scheduler.
+    realtime.apply_and_log("rinsw-pipeline");
     pipeline_loop(&mut gateway, cfg, &in_rx, &out_tx, &states);
     // Hang up both ways: a reader blocked on a full queue (the pipeline stopped early) gets an
     // error instead of waiting forever, and the writer sees the end of its input.
