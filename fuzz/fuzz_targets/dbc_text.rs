@@ -21,7 +21,10 @@ fuzz_target!(|data: &[u8]| {
         }
         let mut framed = [0u8; 64];
         let n = m.frame_len().min(64);
-        for (p, b) in framed[..n].iter_mut().zip(payload.iter().chain(tail.iter().cycle())) {
+        for (p, b) in framed[..n]
+            .iter_mut()
+            .zip(payload.iter().chain(tail.iter().cycle()))
+        {
             *p = *b;
         }
         let frame = if m.fd {

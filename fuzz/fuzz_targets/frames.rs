@@ -6,15 +6,19 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use rinsw::can::codec::{CodecConfig, ImuAssembler, NavDecoder, Outcome};
+use rinsw::can::codec::assembler::{ImuAssembler, Outcome};
+use rinsw::can::codec::config::CodecConfig;
+use rinsw::can::codec::nav::NavDecoder;
 use rinsw::can::dbc::Database;
 use rinsw::can::{CanFrame, FdFlags, FD_LENGTHS};
 use rinsw::config::Config;
+use rinsw::nav::imu::ImuRange;
+use rinsw::pipeline::InputLimits;
 use std::sync::OnceLock;
 
 fn db() -> &'static Database {
     static DB: OnceLock<Database> = OnceLock::new();
-    DB.get_or_init(|| Database::rinsw().expect("built-in DBC"))
+    DB.get_or_init(|| Database::builtin().expect("built-in DBC"))
 }
 
 /// The CAN FD IMU example (`dbc/examples/fd_imu.dbc`): one 32-byte message.
@@ -33,11 +37,11 @@ fn fd_cfg() -> CodecConfig {
         .can
 }
 
-fn check(asm: &mut ImuAssembler, cfg: &CodecConfig, f: &CanFrame, t: f64) {
+fn check(asm: &mut ImuAssembler, range: &ImuRange, f: &CanFrame, t: f64) {
     match asm.push(f, t) {
         Outcome::Sample(s) => {
             assert!(s.is_finite(), "{s:?}");
-            assert!(s.gyro.amax() <= cfg.max_gyro && s.acc.amax() <= cfg.max_acc);
+            assert!(s.gyro.amax() <= range.max_gyro && s.acc.amax() <= range.max_acc);
         }
         Outcome::Rejected(r) => {
             let _ = asm.explain(&r);
@@ -49,9 +53,10 @@ fn check(asm: &mut ImuAssembler, cfg: &CodecConfig, f: &CanFrame, t: f64) {
 fuzz_target!(|data: &[u8]| {
     let (db, fd_db) = (db(), fd_db());
     let (cfg, fd_cfg) = (CodecConfig::default(), fd_cfg());
+    let range = InputLimits::default().range();
     let (Ok(mut asm), Ok(mut fd_asm), Ok(mut nav)) = (
-        ImuAssembler::new(db, &cfg),
-        ImuAssembler::new(fd_db, &fd_cfg),
+        ImuAssembler::new(db, &cfg, range),
+        ImuAssembler::new(fd_db, &fd_cfg, range),
         NavDecoder::new(db),
     ) else {
         return;
@@ -78,14 +83,19 @@ fuzz_target!(|data: &[u8]| {
         let mut bytes = [0u8; 64];
         bytes[..n].copy_from_slice(payload);
         let frame = if fd {
-            CanFrame::new_fd(id, extended, &bytes[..len], FdFlags::from_nibble(*flags >> 4))
+            CanFrame::new_fd(
+                id,
+                extended,
+                &bytes[..len],
+                FdFlags::from_nibble(*flags >> 4),
+            )
         } else {
             CanFrame::new(id, extended, &bytes[..len])
         };
         if let Some(f) = frame {
             let t = i as f64 * 1e-3;
-            check(&mut asm, &cfg, &f, t);
-            check(&mut fd_asm, &fd_cfg, &f, t);
+            check(&mut asm, &range, &f, t);
+            check(&mut fd_asm, &range, &f, t);
             let _ = db.decode(&f, &mut out);
             let _ = fd_db.decode(&f, &mut out);
             let _ = nav.push(&f);
