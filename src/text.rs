@@ -37,7 +37,8 @@ pub fn did_you_mean<'a>(want: &str, names: impl IntoIterator<Item = &'a str>) ->
 }
 
 /// A closed set of values with one word each: what the command line offers, the configuration
-/// reads and the outputs print. Implemented with [`named!`](crate::named), which also gives
+/// reads and the text outputs print (files written with serde keep their serde names, e.g. a
+/// model's `per_profile`). Implemented with [`named!`](crate::named), which also gives
 /// `FromStr` (the error lists the words) and `Display`.
 pub trait Named: Copy + 'static {
     /// What a value is, for messages ("detector").

@@ -1,11 +1,19 @@
 //! The layers hold: core (the math, the detectors, the codec) → runtime (config, daemon) →
 //! offline (datasets, metrics, replay, reports, simulator, training) → shell (the command line,
-//! `src/cli/`). A file may use its own layer and those before it, never one after; the library
-//! does not name clap; and no two files use each other, directly or around a circle.
+//! `src/cli/`, the binary's own package). A library file may use its own layer and those before
+//! it, never one after; the library does not name clap; and no two library files use each
+//! other, directly or around a circle.
 //!
 //! Read from the sources: a file's dependencies are the `crate::…` and `super::…` paths it
-//! names outside comments and its unit tests, resolved to the longest module path that is a
-//! file.
+//! names outside comments, string literals and its unit tests, resolved to the longest module
+//! path that is a file. What this does not read, said plainly:
+//! - a parent's relative paths to the children it declares (`mod x;` … `x::f()`): a module and
+//!   its own children may use each other (the parent holds what the children share, the
+//!   children do its work), so that pair is not counted as a circle, and a circle that goes
+//!   through such a parent → child step is not seen;
+//! - `/* */` comments and raw strings (none in the library outside tests today);
+//! - the command line's files as users: they may use anything of the library, and their
+//!   `crate::` is the binary's root, not the library's.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -24,7 +32,7 @@ enum Layer {
 fn layer(module: &[String]) -> Layer {
     let m: Vec<&str> = module.iter().map(String::as_str).collect();
     match m.as_slice() {
-        ["cli", ..] | ["main"] => Layer::Shell,
+        ["cli", ..] => Layer::Shell,
         ["dataset" | "eval" | "replay" | "report" | "sim", ..] => Layer::Offline,
         ["detector", "score" | "grid" | "train", ..] => Layer::Offline,
         ["daemon" | "config", ..] => Layer::Runtime,
@@ -116,7 +124,7 @@ fn load() -> Vec<File> {
         .filter(|p| {
             let name = p.file_name().map(|n| n.to_string_lossy().into_owned());
             // Unit-test files are part of the module they test, not a layer of their own.
-            !matches!(name.as_deref(), Some(n) if n == "tests.rs" || n.starts_with("tests_"))
+            !matches!(name.as_deref(), Some(n) if n == "tests.rs" || n.starts_with("tests_") || n.ends_with("_tests.rs"))
         })
         .map(|path| {
             let text = std::fs::read_to_string(&path).expect("readable source");
@@ -129,16 +137,18 @@ fn load() -> Vec<File> {
         .collect()
 }
 
-/// The module paths `code` names: `crate::a::b`, `super::c`, and the members of a braced
-/// group (`crate::a::{b, c::d}`), relative to `module`.
+/// The module paths `code` names: `crate::a::b`, `super::c`, and the first segment of each
+/// member of a braced group (`crate::a::{b, c::d}`, `super::{e, f}`), relative to `module`.
 fn named_paths(code: &str, module: &[String]) -> Vec<Vec<String>> {
     let mut out = Vec::new();
-    let bytes = code.as_bytes();
+    let ident = |c: char| c.is_ascii_alphanumeric() || c == '_';
     for (start, prefix) in code
         .match_indices("crate::")
         .chain(code.match_indices("super::"))
     {
-        if start > 0 && (bytes[start - 1].is_ascii_alphanumeric() || bytes[start - 1] == b'_') {
+        // Not the tail of a longer path (`super::super::x` is read from its first `super`).
+        let before = &code[..start];
+        if before.ends_with(|c: char| ident(c)) || before.ends_with("::") {
             continue;
         }
         let mut base: Vec<String> = if prefix == "super::" {
@@ -146,14 +156,49 @@ fn named_paths(code: &str, module: &[String]) -> Vec<Vec<String>> {
         } else {
             Vec::new()
         };
-        let rest = &code[start + prefix.len()..];
-        let mut i = 0;
-        let rb = rest.as_bytes();
+        let mut rest = &code[start + prefix.len()..];
         loop {
-            let seg_end = rest[i..]
-                .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
-                .map_or(rest.len(), |k| i + k);
-            let seg = &rest[i..seg_end];
+            if let Some(group) = rest.strip_prefix('{') {
+                // Up to the matching brace; members split at depth 0.
+                let (mut depth, mut end) = (0usize, group.len());
+                for (k, c) in group.char_indices() {
+                    match c {
+                        '{' => depth += 1,
+                        '}' if depth == 0 => {
+                            end = k;
+                            break;
+                        }
+                        '}' => depth -= 1,
+                        _ => {}
+                    }
+                }
+                let (mut depth, mut from) = (0usize, 0);
+                let inner = &group[..end];
+                let mut members = Vec::new();
+                for (k, c) in inner.char_indices() {
+                    match c {
+                        '{' => depth += 1,
+                        '}' => depth = depth.saturating_sub(1),
+                        ',' if depth == 0 => {
+                            members.push(&inner[from..k]);
+                            from = k + 1;
+                        }
+                        _ => {}
+                    }
+                }
+                members.push(&inner[from..]);
+                for m in members {
+                    let first: String = m.trim().chars().take_while(|&c| ident(c)).collect();
+                    if first.starts_with(|c: char| c.is_ascii_lowercase()) && first != "self" {
+                        let mut p = base.clone();
+                        p.push(first);
+                        out.push(p);
+                    }
+                }
+                break;
+            }
+            let seg_len = rest.find(|c: char| !ident(c)).unwrap_or(rest.len());
+            let seg = &rest[..seg_len];
             if seg.is_empty() || seg == "self" {
                 break;
             }
@@ -162,24 +207,9 @@ fn named_paths(code: &str, module: &[String]) -> Vec<Vec<String>> {
             } else {
                 base.push(seg.to_string());
             }
-            if rest[seg_end..].starts_with("::{") {
-                let close = rest[seg_end..]
-                    .find('}')
-                    .map_or(rest.len(), |k| seg_end + k);
-                for member in rest[seg_end + 3..close].split(',') {
-                    let first = member.trim().split("::").next().unwrap_or("");
-                    if first.starts_with(|c: char| c.is_ascii_lowercase()) && first != "self" {
-                        let mut p = base.clone();
-                        p.push(first.to_string());
-                        out.push(p);
-                    }
-                }
-                break;
-            }
-            if rest[seg_end..].starts_with("::") && rb.get(seg_end + 2).is_some() {
-                i = seg_end + 2;
-            } else {
-                break;
+            match rest[seg_len..].strip_prefix("::") {
+                Some(more) => rest = more,
+                None => break,
             }
         }
         out.push(base);
@@ -197,6 +227,10 @@ fn graph(files: &[File]) -> BTreeMap<usize, BTreeSet<usize>> {
     let mut g = BTreeMap::new();
     for (i, f) in files.iter().enumerate() {
         let mut deps = BTreeSet::new();
+        if layer(&f.module) == Layer::Shell {
+            g.insert(i, deps);
+            continue;
+        }
         for p in named_paths(&f.code, &f.module) {
             let target = (1..=p.len())
                 .rev()
@@ -258,15 +292,15 @@ fn the_library_does_not_know_the_command_line() {
     );
 }
 
-#[test]
-fn no_two_files_depend_on_each_other() {
-    let files = load();
-    let g = graph(&files);
-    // Tarjan's strongly connected components, iteratively.
-    let n = files.len();
+/// The strongly connected components of more than one node (Tarjan, iteratively), each sorted.
+fn circles(g: &BTreeMap<usize, BTreeSet<usize>>, n: usize) -> Vec<Vec<usize>> {
     let (mut index, mut low) = (vec![usize::MAX; n], vec![0; n]);
     let (mut on_stack, mut stack, mut next) = (vec![false; n], Vec::new(), 0);
-    let mut circles = Vec::new();
+    let edges = |v: usize| -> Vec<usize> {
+        g.get(&v)
+            .map_or(Vec::new(), |d| d.iter().copied().collect())
+    };
+    let mut out = Vec::new();
     for root in 0..n {
         if index[root] != usize::MAX {
             continue;
@@ -277,7 +311,7 @@ fn no_two_files_depend_on_each_other() {
         next += 1;
         stack.push(root);
         on_stack[root] = true;
-        work.push((root, g[&root].iter().copied().collect()));
+        work.push((root, edges(root)));
         while let Some((v, todo)) = work.last_mut() {
             let v = *v;
             if let Some(w) = todo.pop() {
@@ -287,7 +321,7 @@ fn no_two_files_depend_on_each_other() {
                     next += 1;
                     stack.push(w);
                     on_stack[w] = true;
-                    work.push((w, g[&w].iter().copied().collect()));
+                    work.push((w, edges(w)));
                 } else if on_stack[w] {
                     low[v] = low[v].min(index[w]);
                 }
@@ -301,22 +335,60 @@ fn no_two_files_depend_on_each_other() {
                 let mut comp = Vec::new();
                 while let Some(w) = stack.pop() {
                     on_stack[w] = false;
-                    comp.push(name(&files[w]));
+                    comp.push(w);
                     if w == v {
                         break;
                     }
                 }
                 if comp.len() > 1 {
                     comp.sort();
-                    circles.push(comp.join(" <-> "));
+                    out.push(comp);
                 }
             }
         }
     }
+    out
+}
+
+#[test]
+fn no_two_files_depend_on_each_other() {
+    let files = load();
+    let found: Vec<String> = circles(&graph(&files), files.len())
+        .iter()
+        .map(|c| {
+            c.iter()
+                .map(|&i| name(&files[i]))
+                .collect::<Vec<_>>()
+                .join(" <-> ")
+        })
+        .collect();
     assert!(
-        circles.is_empty(),
+        found.is_empty(),
         "dependency circles:\n{}",
-        circles.join("\n")
+        found.join("\n")
+    );
+}
+
+#[test]
+fn the_circle_search_finds_two_and_three_file_circles_and_nothing_else() {
+    let g = |edges: &[(usize, usize)]| {
+        let mut g: BTreeMap<usize, BTreeSet<usize>> = BTreeMap::new();
+        for &(a, b) in edges {
+            g.entry(a).or_default().insert(b);
+        }
+        g
+    };
+    // 0 <-> 1; 2 -> 3 -> 4 -> 2; 5 -> 0 and 4 -> 6 lead into or out of circles without one.
+    let found = circles(
+        &g(&[(0, 1), (1, 0), (2, 3), (3, 4), (4, 2), (5, 0), (4, 6)]),
+        7,
+    );
+    let mut found = found;
+    found.sort();
+    assert_eq!(found, vec![vec![0, 1], vec![2, 3, 4]]);
+    assert!(
+        circles(&g(&[(0, 1), (1, 2), (0, 2)]), 3).is_empty(),
+        "a DAG has none"
     );
 }
 
@@ -324,7 +396,7 @@ fn no_two_files_depend_on_each_other() {
 fn the_checker_sees_paths_and_circles() {
     let m: Vec<String> = vec!["detector".into(), "train".into(), "loss".into()];
     let paths = named_paths(
-        "use super::data::{window, TrainSeq};\nuse crate::nav::{imu::X, still};",
+        "use super::data::{window, TrainSeq};\nuse crate::nav::{imu::X, still};\nuse super::{augment, TrainConfig};\nuse crate::{eval::{self, slip}, text};\nlet f = super::super::grid::search;",
         &m,
     );
     let want: Vec<Vec<String>> = [
@@ -333,6 +405,12 @@ fn the_checker_sees_paths_and_circles() {
         vec!["nav"],
         vec!["detector", "train", "data", "window"],
         vec!["detector", "train", "data"],
+        vec!["detector", "train", "augment"],
+        vec!["detector", "train"],
+        vec!["eval"],
+        vec!["text"],
+        vec![],
+        vec!["detector", "grid", "search"],
     ]
     .iter()
     .map(|p| p.iter().map(|s| s.to_string()).collect())

@@ -29,7 +29,7 @@ pub struct TrainArgs {
     /// The network's inputs: `invariant` (ratios and physical quantities that hold across
     /// IMUs, src/detector/invariant.rs) or `raw` (the six channels' block statistics: one
     /// IMU's numbers, the models before 2026-12-15).
-    #[arg(long, default_value_t = TrainConfig::default().inputs)]
+    #[arg(long, value_parser = crate::choice::<InputKind>(), default_value_t = TrainConfig::default().inputs)]
     pub inputs: InputKind,
     /// Invariant inputs: half the windows see up to this many seconds before them (the at-rest
     /// reference of an earlier stop, as after a warm start).

@@ -9,9 +9,10 @@
 //!   ever paged out and faulted back in on the hot path.
 //! - `cpus`: pin those threads to these CPUs (e.g. an isolated core).
 //!
-//! Each needs a privilege (CAP_SYS_NICE or an `RLIMIT_RTPRIO`, CAP_IPC_LOCK or an
-//! `RLIMIT_MEMLOCK` large enough; affinity needs none): `systemd/rinsw.service` shows what to
-//! grant. A setting the system refuses is logged with the reason and what grants it, and the
+//! Each needs a privilege (CAP_SYS_NICE or an `RLIMIT_RTPRIO`; CAP_IPC_LOCK or an infinite
+//! `RLIMIT_MEMLOCK`; affinity needs none), and a system-call filter that lets
+//! `sched_setscheduler` / `sched_setaffinity` through (systemd's `@resources` group holds them):
+//! `systemd/rinsw.service` shows what to grant. A setting the system refuses is logged with the reason and what grants it, and the
 //! daemon goes on without it: a gateway that stops navigating because it could not get a
 //! priority would be worse than one that navigates a little later.
 
@@ -36,8 +37,8 @@ pub const MAX_PRIORITY: u8 = 99;
 #[derive(Debug, thiserror::Error)]
 pub enum RealtimeError {
     #[error(
-        "SCHED_FIFO priority {priority} refused ({source}): grant CAP_SYS_NICE or LimitRTPRIO={priority} \
-         (systemd/rinsw.service), and RestrictRealtime=no"
+        "SCHED_FIFO priority {priority} refused ({source}): grant CAP_SYS_NICE or LimitRTPRIO={priority}, \
+         RestrictRealtime=no and SystemCallFilter=sched_setscheduler (systemd/rinsw.service)"
     )]
     Priority {
         priority: u8,
@@ -47,10 +48,11 @@ pub enum RealtimeError {
         "mlockall refused ({0}): grant CAP_IPC_LOCK or LimitMEMLOCK=infinity (systemd/rinsw.service)"
     )]
     LockMemory(std::io::Error),
-    #[error("CPU affinity {cpus:?} refused ({source}): is each CPU online?")]
+    #[error("CPU affinity {cpus:?} refused ({source}): {hint}")]
     Affinity {
         cpus: Vec<usize>,
         source: std::io::Error,
+        hint: &'static str,
     },
     #[error("CPU {0} is beyond the {max} CPUs an affinity mask holds", max = libc::CPU_SETSIZE)]
     CpuOutOfRange(usize),
@@ -101,11 +103,13 @@ impl RealtimeConfig {
     }
 
     /// [`apply_to_this_thread`](Self::apply_to_this_thread), with what happened in the log
-    /// under the thread's name.
-    pub fn apply_and_log(&self, thread: &str) {
+    /// under the thread's name. Returns how the thread was before, for a thread that goes on
+    /// with other work afterwards ([`Saved::restore`]); `None` when nothing was asked.
+    pub fn apply_and_log(&self, thread: &str) -> Option<Saved> {
         if !self.any() {
-            return;
+            return None;
         }
+        let saved = Saved(this_thread());
         let refused = self.apply_to_this_thread();
         for e in &refused {
             tracing::warn!(thread, "real-time: {e}; going on without it");
@@ -118,11 +122,39 @@ impl RealtimeConfig {
                 "real-time settings applied"
             );
         }
+        Some(saved)
+    }
+}
+
+/// A thread's scheduling policy, priority and CPUs, as [`this_thread`] read them.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Saved(pub (i32, i32, Vec<usize>));
+
+impl Saved {
+    /// Put the calling thread back as it was (the threads it starts later inherit its
+    /// scheduling). Best effort: what the system refuses is logged.
+    pub fn restore(&self) {
+        let (policy, priority, cpus) = &self.0;
+        let param = libc::sched_param {
+            sched_priority: *priority,
+        };
+        // SAFETY: pthread_self is the calling thread; param is a valid sched_param.
+        let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), *policy, &param) };
+        if rc != 0 {
+            tracing::warn!(
+                "real-time: the scheduler could not be restored ({})",
+                std::io::Error::from_raw_os_error(rc)
+            );
+        }
+        if let Err(e) = set_affinity(cpus) {
+            tracing::warn!("real-time: the affinity could not be restored ({e})");
+        }
     }
 }
 
 /// RLIMIT_MEMLOCK is infinite, or the process holds CAP_IPC_LOCK (bit 14 of CapEff), which
-/// lifts it.
+/// lifts it, in the initial user namespace (inside another, the kernel may still apply the
+/// limit: only an infinite one is trusted there).
 fn memlock_unbounded() -> bool {
     let mut lim = libc::rlimit {
         rlim_cur: 0,
@@ -132,6 +164,11 @@ fn memlock_unbounded() -> bool {
     let rc = unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut lim) };
     if rc == 0 && lim.rlim_cur == libc::RLIM_INFINITY {
         return true;
+    }
+    let initial_namespace = std::fs::read_to_string("/proc/self/uid_map")
+        .is_ok_and(|m| m.split_whitespace().collect::<Vec<_>>() == ["0", "0", "4294967295"]);
+    if !initial_namespace {
+        return false;
     }
     const CAP_IPC_LOCK: u32 = 14;
     std::fs::read_to_string("/proc/self/status")
@@ -157,9 +194,16 @@ fn set_affinity(cpus: &[usize]) -> Result<(), RealtimeError> {
     // SAFETY: pid 0 is the calling thread; the set is a valid cpu_set_t of that size.
     let rc = unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
     if rc != 0 {
+        let source = std::io::Error::last_os_error();
+        let hint = if source.raw_os_error() == Some(libc::EPERM) {
+            "a system-call filter forbids it: grant SystemCallFilter=sched_setaffinity (systemd/rinsw.service)"
+        } else {
+            "is each CPU online, and allowed to this process (cpuset, taskset)?"
+        };
         return Err(RealtimeError::Affinity {
             cpus: cpus.to_vec(),
-            source: std::io::Error::last_os_error(),
+            source,
+            hint,
         });
     }
     Ok(())
@@ -228,14 +272,24 @@ mod tests {
     }
 
     #[test]
-    fn a_thread_is_pinned_to_the_cpus_asked() {
+    fn a_thread_is_pinned_to_the_cpus_asked_and_restored() {
+        // The last CPU this process may use (a cpuset or taskset may leave out CPU 0).
+        let last = *this_thread().2.last().expect("a CPU to run on");
         let c = RealtimeConfig {
-            cpus: vec![0],
+            cpus: vec![last],
             ..Default::default()
         };
-        let (_, refused, (_, _, cpus)) = apply_on_a_thread(c);
+        let (before, refused, (_, _, cpus)) = apply_on_a_thread(c.clone());
         assert!(refused.is_empty(), "{refused:?}");
-        assert_eq!(cpus, [0]);
+        assert_eq!(cpus, [last]);
+        let restored = std::thread::spawn(move || {
+            let saved = c.apply_and_log("test").expect("asked for something");
+            saved.restore();
+            this_thread()
+        })
+        .join()
+        .expect("test thread");
+        assert_eq!(restored, before);
     }
 
     #[test]

@@ -167,7 +167,7 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
         std::thread::Builder::new()
             .name("rinsw-reader".into())
             .spawn(move || {
-                realtime.apply_and_log("rinsw-reader");
+                let _ = realtime.apply_and_log("rinsw-reader");
                 match input {
                     Endpoint::Log(p) => {
                         read_log(&p, pace, &in_tx, &stop).map(|()| InputCounters::default())
@@ -183,7 +183,7 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
         std::thread::Builder::new()
             .name("rinsw-writer".into())
             .spawn(move || {
-                realtime.apply_and_log("rinsw-writer");
+                let _ = realtime.apply_and_log("rinsw-writer");
                 match output {
                     Endpoint::Log(p) => write_log(&p, out_rx).map(|()| OutputCounters::default()),
                     Endpoint::Socket(ifname) => write_socket(&ifname, retry, out_rx, &stop),
@@ -197,8 +197,11 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
     };
     // The pipeline runs on this thread, last to take the settings: the threads started
     // above (state writer, signals) keep the normal scheduler.
-    realtime.apply_and_log("rinsw-pipeline");
+    let saved = realtime.apply_and_log("rinsw-pipeline");
     pipeline_loop(&mut gateway, cfg, &in_rx, &out_tx, &states);
+    if let Some(s) = saved {
+        s.restore();
+    }
     // Hang up both ways: a reader blocked on a full queue (the pipeline stopped early) gets an
     // error instead of waiting forever, and the writer sees the end of its input.
     drop(in_rx);

@@ -135,7 +135,8 @@ pub fn format_sweep(sweeps: &[(Profile, Vec<(f32, Confusion)>)]) -> String {
         out += &format!(" | {:<13}", p.short());
     }
     out.push('\n');
-    let n = sweeps.first().map_or(0, |(_, pts)| pts.len());
+    // The rows every sweep has (all sweep the same thresholds; a shorter one ends the table).
+    let n = sweeps.iter().map(|(_, pts)| pts.len()).min().unwrap_or(0);
     for i in 0..n {
         out += &format!("{:<9.2}", sweeps[0].1[i].0);
         for (_, pts) in sweeps {
@@ -179,10 +180,16 @@ pub struct HeldOut {
 /// The leave-one-IMU-out Table II, as markdown (models/README.md).
 pub fn format_loio_table(results: &[HeldOut]) -> String {
     let pr = |c: &Confusion| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()));
-    let mut out = String::from(
+    // The recall floors of the "best P" column, as the rows carry them.
+    let floors: Vec<String> = results
+        .first()
+        .map(|r| r.lstm_best.iter().map(|(f, _)| f.to_string()).collect())
+        .unwrap_or_default();
+    let mut out = format!(
         "Table II, zero velocity, leave one IMU out: precision / recall on the left-out IMU's drives with stops\n\n\
-         | left out | drives (stop samples) | LSTM at its threshold | LSTM best P at R ≥ 0.5 / 0.8 / 0.9 | fair AMVD | LSTM best P at the fair AMVD's recall | ideal AMVD | best F1: LSTM / fair / ideal |\n\
+         | left out | drives (stop samples) | LSTM at its threshold | LSTM best P at R ≥ {} | fair AMVD | LSTM best P at the fair AMVD's recall | ideal AMVD | best F1: LSTM / fair / ideal |\n\
          |---|---|---|---|---|---|---|---|\n",
+        floors.join(" / ")
     );
     for r in results {
         let best: Vec<String> = r
@@ -339,23 +346,33 @@ mod tests {
             tn: 500,
             fn_,
         };
-        let row = |imu: &str, lstm: Confusion, fair: Option<Confusion>| HeldOut {
-            imu: imu.into(),
+        let wid = HeldOut {
+            imu: "wid".into(),
             scored: vec!["a".into(), "b".into()],
-            stop_samples: lstm.tp + lstm.fn_,
-            lstm,
+            stop_samples: 100,
+            lstm: conf(80, 20, 20),
             lstm_threshold: 0.8,
             lstm_best: vec![(0.5, Some((0.9, 0.3))), (0.8, None), (0.9, None)],
-            fair_amvd: fair.map(|c| ("W=0.2 s".to_string(), c)),
+            fair_amvd: Some(("W=0.2 s".to_string(), conf(50, 5, 50))),
             ideal_amvd: Some(("W=0.1 s".to_string(), conf(90, 1, 10))),
-            lstm_at_fair_recall: fair.map(|_| (0.95, 0.5)),
+            lstm_at_fair_recall: Some((0.95, 0.5)),
             lstm_best_f1: 0.91,
             model: "m".into(),
         };
-        let rows = [
-            row("wid", conf(80, 20, 20), Some(conf(50, 5, 50))),
-            row("vn100", conf(30, 0, 70), None),
-        ];
+        let vn100 = HeldOut {
+            imu: "vn100".into(),
+            scored: vec!["c".into()],
+            stop_samples: 100,
+            lstm: conf(30, 0, 70),
+            lstm_threshold: 0.6,
+            lstm_best: vec![(0.5, None), (0.8, Some((0.7, 0.2))), (0.9, None)],
+            fair_amvd: None,
+            ideal_amvd: Some(("W=1 s".to_string(), conf(60, 30, 40))),
+            lstm_at_fair_recall: None,
+            lstm_best_f1: 0.46,
+            model: "m".into(),
+        };
+        let rows = [wid, vn100];
         let text = format_loio_table(&rows);
         let lines: Vec<&str> = text.lines().filter(|l| l.starts_with("| ")).collect();
         assert_eq!(
@@ -363,28 +380,46 @@ mod tests {
             1 + rows.len(),
             "header and one row per IMU:\n{text}"
         );
+        assert!(lines[0].contains("R ≥ 0.5 / 0.8 / 0.9"), "{}", lines[0]);
+        let pr = |c: &Confusion| format!("{:.3} / {:.3}", c.precision(), c.recall());
+        let f1 = |c: &Confusion| format!("{:.3}", c.f1());
         for (line, r) in lines[1..].iter().zip(&rows) {
             let cells: Vec<&str> = line
                 .split(" | ")
                 .map(|c| c.trim_matches(['|', ' ']))
                 .collect();
+            assert_eq!(cells.len(), 8, "{line}");
             assert_eq!(cells[0], r.imu);
             assert_eq!(cells[1], format!("{} ({})", r.scored.len(), r.stop_samples));
-            let (p, rc) = (r.lstm.precision(), r.lstm.recall());
-            assert_eq!(cells[2], format!("{p:.3} / {rc:.3} (at 0.80)"));
-            assert_eq!(cells[3], "0.900 (at 0.30) / – / –");
+            assert_eq!(
+                cells[2],
+                format!("{} (at {:.2})", pr(&r.lstm), r.lstm_threshold)
+            );
+            let best: Vec<String> = r
+                .lstm_best
+                .iter()
+                .map(|(_, b)| b.map_or("–".into(), |(p, th)| format!("{p:.3} (at {th:.2})")))
+                .collect();
+            assert_eq!(cells[3], best.join(" / "));
+            let (ideal_name, ideal) = r.ideal_amvd.as_ref().expect("an ideal AMVD");
+            assert_eq!(cells[6], format!("{} ({ideal_name})", pr(ideal)));
             match &r.fair_amvd {
                 Some((name, c)) => {
-                    let want = format!("{:.3} / {:.3} ({name})", c.precision(), c.recall());
-                    assert_eq!(cells[4], want);
-                    assert_eq!(cells[5], "0.950 (at 0.50)");
+                    assert_eq!(cells[4], format!("{} ({name})", pr(c)));
+                    let (p, th) = r.lstm_at_fair_recall.expect("set with a fair AMVD");
+                    assert_eq!(cells[5], format!("{p:.3} (at {th:.2})"));
+                    let want = format!("{:.3} / {} / {}", r.lstm_best_f1, f1(c), f1(ideal));
+                    assert_eq!(cells[7], want);
                 }
                 None => {
                     assert_eq!(cells[4], "–");
                     assert!(cells[5].contains("finds no stop"), "{}", cells[5]);
+                    assert_eq!(
+                        cells[7],
+                        format!("{:.3} / – / {}", r.lstm_best_f1, f1(ideal))
+                    );
                 }
             }
-            assert!(cells[7].starts_with("0.910 / "), "{}", cells[7]);
         }
     }
 }

@@ -24,10 +24,14 @@ fn rinsw(args: &[&std::ffi::OsStr]) -> std::process::Output {
     out
 }
 
-/// `rinsw run` from `input` with `config`, the output log's text and the daemon's log.
-fn run(input: &Path, config: &Path, output: &Path) -> (String, String) {
+/// `rinsw run` from `input` with `config`: the output log's text, the daemon's log, and the
+/// filter's update count from its exit summary.
+fn run(input: &Path, config: &Path, output: &Path) -> (String, String, u64) {
+    let summary = output.with_extension("summary.json");
     let out = rinsw(&[
         "run".as_ref(),
+        "--summary".as_ref(),
+        summary.as_os_str(),
         "--config".as_ref(),
         config.as_os_str(),
         "--input-log".as_ref(),
@@ -36,7 +40,16 @@ fn run(input: &Path, config: &Path, output: &Path) -> (String, String) {
         output.as_os_str(),
     ]);
     let frames = std::fs::read_to_string(output).expect("output log");
-    (frames, String::from_utf8_lossy(&out.stderr).into_owned())
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("JSON");
+    let updates = summary["pipeline"]["updates"]
+        .as_u64()
+        .expect("pipeline.updates");
+    (
+        frames,
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        updates,
+    )
 }
 
 #[test]
@@ -45,6 +58,8 @@ fn real_time_settings_change_no_output_and_each_is_reported() {
         return;
     };
     let dir = std::env::temp_dir().join(format!("rinsw-realtime-{}", std::process::id()));
+    // Fresh: a state file left by an earlier run would warm-start and change the frames.
+    let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("temp dir");
     let input = dir.join("in.log");
     rinsw(&[
@@ -63,17 +78,21 @@ fn real_time_settings_change_no_output_and_each_is_reported() {
         path
     };
     let plain = config("plain", "");
-    let rt = config("rt", "priority = 10\nlock_memory = true\ncpus = [0]\n");
+    // The lowest real-time priority, on the last CPU this test may use: as root (CI) it is
+    // really applied, and a drive replayed as fast as it goes keeps that CPU busy.
+    let last_cpu = rinsw::daemon::realtime::this_thread()
+        .2
+        .last()
+        .copied()
+        .expect("a CPU");
+    let rt = config(
+        "rt",
+        &format!("priority = 1\nlock_memory = true\ncpus = [{last_cpu}]\n"),
+    );
 
-    let (want, plain_log) = run(&input, &plain, &dir.join("plain.log"));
-    let (got, rt_log) = run(&input, &rt, &dir.join("rt.log"));
+    let (want, plain_log, updates) = run(&input, &plain, &dir.join("plain.log"));
+    let (got, rt_log, _) = run(&input, &rt, &dir.join("rt.log"));
     assert!(want.lines().count() > 10_000, "a drive's worth of output");
-    let updates: u64 = plain_log
-        .split("\"updates\":")
-        .nth(1)
-        .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or(0);
     assert!(
         updates > 1000,
         "the filter ran, so the frames carry a navigation solution:\n{plain_log}"
