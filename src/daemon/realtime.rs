@@ -104,12 +104,12 @@ impl RealtimeConfig {
 
     /// [`apply_to_this_thread`](Self::apply_to_this_thread), with what happened in the log
     /// under the thread's name. Returns how the thread was before, for a thread that goes on
-    /// with other work afterwards ([`Saved::restore`]); `None` when nothing was asked.
-    pub fn apply_and_log(&self, thread: &str) -> Option<Saved> {
+    /// with other work afterwards ([`ThreadState::restore`]); `None` when nothing was asked.
+    pub fn apply_and_log(&self, thread: &str) -> Option<ThreadState> {
         if !self.any() {
             return None;
         }
-        let saved = Saved(this_thread());
+        let saved = this_thread();
         let refused = self.apply_to_this_thread();
         for e in &refused {
             tracing::warn!(thread, "real-time: {e}; going on without it");
@@ -126,27 +126,30 @@ impl RealtimeConfig {
     }
 }
 
-/// A thread's scheduling policy, priority and CPUs, as [`this_thread`] read them.
+/// A thread's scheduling policy, priority and CPUs, as [`this_thread`] reads them.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Saved(pub (i32, i32, Vec<usize>));
+pub struct ThreadState {
+    pub policy: i32,
+    pub priority: i32,
+    pub cpus: Vec<usize>,
+}
 
-impl Saved {
-    /// Put the calling thread back as it was (the threads it starts later inherit its
+impl ThreadState {
+    /// Put the calling thread back in this state (the threads it starts later inherit its
     /// scheduling). Best effort: what the system refuses is logged.
     pub fn restore(&self) {
-        let (policy, priority, cpus) = &self.0;
         let param = libc::sched_param {
-            sched_priority: *priority,
+            sched_priority: self.priority,
         };
         // SAFETY: pthread_self is the calling thread; param is a valid sched_param.
-        let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), *policy, &param) };
+        let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), self.policy, &param) };
         if rc != 0 {
             tracing::warn!(
                 "real-time: the scheduler could not be restored ({})",
                 std::io::Error::from_raw_os_error(rc)
             );
         }
-        if let Err(e) = set_affinity(cpus) {
+        if let Err(e) = set_affinity(&self.cpus) {
             tracing::warn!("real-time: the affinity could not be restored ({e})");
         }
     }
@@ -225,7 +228,7 @@ fn set_fifo(priority: u8) -> Result<(), RealtimeError> {
 }
 
 /// The calling thread's scheduling policy and priority, and the CPUs it may run on.
-pub fn this_thread() -> (i32, i32, Vec<usize>) {
+pub fn this_thread() -> ThreadState {
     let mut policy = 0;
     let mut param = libc::sched_param { sched_priority: 0 };
     // SAFETY: valid out-pointers for the calling thread.
@@ -236,14 +239,16 @@ pub fn this_thread() -> (i32, i32, Vec<usize>) {
     let cpus = (0..libc::CPU_SETSIZE as usize)
         .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
         .collect();
-    (policy, param.sched_priority, cpus)
+    ThreadState {
+        policy,
+        priority: param.sched_priority,
+        cpus,
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    type ThreadState = (i32, i32, Vec<usize>);
 
     /// `c` applied on a thread of its own (the test harness's threads are left as they were):
     /// the thread's state before, the refusals, its state after.
@@ -274,14 +279,14 @@ mod tests {
     #[test]
     fn a_thread_is_pinned_to_the_cpus_asked_and_restored() {
         // The last CPU this process may use (a cpuset or taskset may leave out CPU 0).
-        let last = *this_thread().2.last().expect("a CPU to run on");
+        let last = *this_thread().cpus.last().expect("a CPU to run on");
         let c = RealtimeConfig {
             cpus: vec![last],
             ..Default::default()
         };
-        let (before, refused, (_, _, cpus)) = apply_on_a_thread(c.clone());
+        let (before, refused, after) = apply_on_a_thread(c.clone());
         assert!(refused.is_empty(), "{refused:?}");
-        assert_eq!(cpus, [last]);
+        assert_eq!(after.cpus, [last]);
         let restored = std::thread::spawn(move || {
             let saved = c.apply_and_log("test").expect("asked for something");
             saved.restore();
@@ -298,10 +303,10 @@ mod tests {
             cpus: vec![1 << 20],
             ..Default::default()
         };
-        let ((_, _, before), refused, (_, _, after)) = apply_on_a_thread(c);
+        let (before, refused, after) = apply_on_a_thread(c);
         assert_eq!(refused.len(), 1);
         assert!(refused[0].contains("CPU 1048576"), "{}", refused[0]);
-        assert_eq!(after, before, "the affinity is left as it was");
+        assert_eq!(after.cpus, before.cpus, "the affinity is left as it was");
     }
 
     #[test]
@@ -310,7 +315,8 @@ mod tests {
             priority: 5,
             ..Default::default()
         };
-        let (_, refused, (policy, prio, _)) = apply_on_a_thread(c);
+        let (_, refused, after) = apply_on_a_thread(c);
+        let (policy, prio) = (after.policy, after.priority);
         // Root with CAP_SYS_NICE gets it; a container or a user without it gets the reason.
         match refused.as_slice() {
             [] => assert_eq!((policy, prio), (libc::SCHED_FIFO, 5)),

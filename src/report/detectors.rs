@@ -87,10 +87,7 @@ pub fn format_table(rows: &[DetectorRow]) -> String {
             "true negative / false neg.",
             pair(&|c| format!("{} / {}", c.tn, c.fn_)),
         );
-        add(
-            "precision / recall",
-            pair(&|c| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()))),
-        );
+        add("precision / recall", pair(&precision_recall));
         let width = |j: usize| {
             lines
                 .iter()
@@ -117,6 +114,11 @@ pub fn format_table(rows: &[DetectorRow]) -> String {
     out
 }
 
+/// A table cell "precision / recall", three decimals each ("-" where undefined).
+pub fn precision_recall(c: &Confusion) -> String {
+    format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()))
+}
+
 /// Three decimals, or "-" where the value is undefined (NaN).
 pub fn fixed3(x: f64) -> String {
     if x.is_finite() {
@@ -129,7 +131,7 @@ pub fn fixed3(x: f64) -> String {
 /// The `--sweep` table: one row per threshold, precision / recall per profile, then the best
 /// precision at each of [`SWEEP_RECALLS`] with the threshold that gives it.
 pub fn format_sweep(sweeps: &[(Profile, Vec<(f32, Confusion)>)]) -> String {
-    let pr = |c: &Confusion| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()));
+    let pr = precision_recall;
     let mut out = String::from("LSTM threshold sweep, precision / recall\nthreshold");
     for (p, _) in sweeps {
         out += &format!(" | {:<13}", p.short());
@@ -179,7 +181,7 @@ pub struct HeldOut {
 
 /// The leave-one-IMU-out Table II, as markdown (models/README.md).
 pub fn format_loio_table(results: &[HeldOut]) -> String {
-    let pr = |c: &Confusion| format!("{} / {}", fixed3(c.precision()), fixed3(c.recall()));
+    let pr = precision_recall;
     // The recall floors of the "best P" column, as the rows carry them.
     let floors: Vec<String> = results
         .first()

@@ -134,10 +134,6 @@ pub enum CodecError {
     Invalid(String),
 }
 
-pub(super) fn hint<'a>(want: &str, names: impl Iterator<Item = &'a str>) -> String {
-    did_you_mean(want, names)
-}
-
 /// The message and signal a configuration names, checked against the DBC. Either name of a DBC
 /// with long names (`System*LongSymbol`) is accepted.
 pub(super) fn find(
@@ -150,14 +146,14 @@ pub(super) fn find(
         .ok_or_else(|| CodecError::NoMessage {
             message: message.into(),
             db: db.source.to_string(),
-            hint: hint(message, db.messages.iter().map(|m| &*m.name)),
+            hint: did_you_mean(message, db.messages.iter().map(|m| &*m.name)),
         })?;
     let m = &db.messages[mi];
     let s = m.signal(signal).ok_or_else(|| CodecError::NoSignal {
         message: message.into(),
         signal: signal.into(),
         db: db.source.to_string(),
-        hint: hint(signal, m.signals.iter().map(|s| &*s.name)),
+        hint: did_you_mean(signal, m.signals.iter().map(|s| &*s.name)),
     })?;
     Ok((mi, s.clone()))
 }

@@ -81,7 +81,7 @@ fn real_time_settings_change_no_output_and_each_is_reported() {
     // The lowest real-time priority, on the last CPU this test may use: as root (CI) it is
     // really applied, and a drive replayed as fast as it goes keeps that CPU busy.
     let last_cpu = rinsw::daemon::realtime::this_thread()
-        .2
+        .cpus
         .last()
         .copied()
         .expect("a CPU");
