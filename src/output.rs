@@ -32,6 +32,9 @@ pub struct Counters {
     /// ([`crate::pipeline::Pipeline::step`]). Some are taken later: once the speed has come down to a stop, or
     /// the static test finds the car still.
     pub stops_refused: u64,
+    /// Stop calls (z^VEL or z^ANG, counted where they start) of a learned detector before the
+    /// static test had seen this IMU at rest, held back ([`crate::pipeline::Pipeline::step`], `[pipeline.init] detector_waits_for_rest`).
+    pub stops_before_rest: u64,
 }
 
 /// One output per accepted sample.

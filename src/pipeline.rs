@@ -177,6 +177,8 @@ pub struct Pipeline {
     reference_measured: bool,
     search: StopSearch,
     stop: StopGate,
+    /// A stop call of the detector is being held back ([`Self::before_rest`]).
+    held_before_rest: bool,
 }
 
 /// Where the detector's z^VEL stands with [`Pipeline::gate_stop`].
@@ -209,6 +211,7 @@ impl Pipeline {
                 ..StopSearch::default()
             },
             stop: StopGate::Moving,
+            held_before_rest: false,
         }
     }
 
@@ -234,6 +237,35 @@ impl Pipeline {
     /// detector's own flags would feed its decisions back into its inputs.
     pub fn reference(&self) -> Option<&RestSignature> {
         self.reference.as_ref()
+    }
+
+    /// A learned detector's stop calls (z^VEL, z^ANG) are held back until this IMU has been
+    /// seen at rest: until the static test has found it still in the session, or a warm start
+    /// brought its at-rest reference (`[pipeline.init] detector_waits_for_rest`). Before that
+    /// its inputs have nothing of this IMU to be relative to, and on an IMU it was not
+    /// trained on it calls smooth driving a stop (leave-one-IMU-out KITTI: about as many
+    /// false as true stop samples before the first still window; `models/README.md`). Its
+    /// scores are reported as they are: Table II scores the detector, this is how the
+    /// pipeline uses it.
+    fn before_rest(&mut self, mut called: MotionFlags) -> MotionFlags {
+        let waits = self.cfg.init.detector_waits_for_rest && self.detector.waits_for_rest();
+        if waits && !self.seen_at_rest() {
+            let call = called.vel || called.ang;
+            if call && !self.held_before_rest {
+                self.counters.stops_before_rest += 1;
+            }
+            self.held_before_rest = call;
+            called.vel = false;
+            called.ang = false;
+        }
+        called
+    }
+
+    /// Whether this IMU has been seen at rest: the static test found it still in this
+    /// session, or a warm start brought its at-rest reference. Until then a learned
+    /// detector's stop calls are held back ([`Self::before_rest`]).
+    pub fn seen_at_rest(&self) -> bool {
+        self.search.still > 0 || self.reference.is_some()
     }
 
     /// How the search for stops went.
@@ -279,7 +311,8 @@ impl Pipeline {
         let scores = self.detector.step(s);
         let mut update_rows = 0;
         let still = self.push_stop_finder(s);
-        let flags = self.gate_stop(self.cfg.thresholds.flags(&scores), still.is_some());
+        let called = self.before_rest(self.cfg.thresholds.flags(&scores));
+        let flags = self.gate_stop(called, still.is_some());
 
         let z = self.measured(flags);
         match (&mut self.filter, self.prev) {

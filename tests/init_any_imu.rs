@@ -192,6 +192,55 @@ fn a_drive_that_never_stops_never_initialises_and_says_why() {
     assert!(auto.never_initialised(&PipelineConfig::default()).is_none());
 }
 
+#[test]
+fn on_a_drive_started_moving_the_learned_detector_acts_once_the_imu_was_seen_at_rest() {
+    // KITTI 2011_09_26_drive_0029 starts at 9 m/s from the truth and stands for 5.5 s from
+    // 22 s on: until the static test has seen this IMU at rest there, the detector's stop
+    // calls do not act; from then on they do.
+    let Some(root) = shared_data::dir("kitti", "2011_09_26_drive_0029/imu.csv") else {
+        return;
+    };
+    let seq = dataset::load(&root.join("2011_09_26_drive_0029")).expect("drive");
+    let (r, _) = shared_data::run_lstm(&seq, &PipelineConfig::default());
+    assert_eq!(r.init, InitChoice::Truth);
+    assert!(r.counters.stops_before_rest > 0);
+    // The end of the static test's first still window, found here on its own.
+    let init = rinsw::nav::init::InitConfig::default();
+    let mut finder = rinsw::nav::still::StopFinder::new(init.still(), init.min_stop_s);
+    let seen = seq
+        .imu
+        .iter()
+        .find_map(|s| finder.push(s))
+        .expect("a still window")
+        .t_end;
+    assert!((22.0..28.0).contains(&seen), "seen at rest at {seen}");
+    // (To within one 0.1 s block: after the drive's 50 ms gap at 20 s this finder and the
+    // pipeline's cut their blocks one sample apart.)
+    let (before, after): (Vec<&rinsw::output::NavOutput>, Vec<_>) =
+        r.outputs.iter().partition(|o| o.t < seen - 0.1);
+    let acted = before.iter().find(|o| o.flags.vel || o.flags.ang);
+    assert!(acted.is_none(), "seen at rest at {seen}: {acted:?}");
+    let stopped = after
+        .iter()
+        .filter(|o| o.t < 27.0 && (o.flags.vel || o.flags.ang))
+        .count();
+    assert!(
+        stopped > 200,
+        "{stopped} samples of the stop flagged after {seen}"
+    );
+    // Without the rule the shipped model calls that stop before the static test has seen it.
+    let mut cfg = PipelineConfig::default();
+    cfg.init.detector_waits_for_rest = false;
+    let (r, _) = shared_data::run_lstm(&seq, &cfg);
+    let early = r
+        .outputs
+        .iter()
+        .filter(|o| o.t < seen - 0.1 && (o.flags.vel || o.flags.ang))
+        .count();
+    assert!(early > 0, "no stop call before {seen}");
+    assert_eq!(r.counters.stops_before_rest, 0);
+}
+
 /// An urban drive (first stop 2–5 s) with `errors` in a car that vibrates like `car`'s.
 fn sim_drive(errors: &ImuErrors, car: &str, rate: f64, seed: u64) -> sim::SimDrive {
     let scenario = sim::urban_drive(120.0, seed).expect("scenario");

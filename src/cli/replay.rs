@@ -94,7 +94,7 @@ pub fn replay_cmd(a: ReplayArgs) -> Result<()> {
     }
     let rinsw = runs.last().map(|r| r.counters).unwrap_or_default();
     println!(
-        "samples: accepted {}, rejected {} (non-finite {}, time {}, range {}), gaps {}, updates {}, detected stops refused {}",
+        "samples: accepted {}, rejected {} (non-finite {}, time {}, range {}), gaps {}, updates {}, detected stops refused {}, held back before the IMU was seen at rest {}",
         rinsw.accepted,
         rinsw.rejected_nonfinite + rinsw.rejected_time + rinsw.rejected_range,
         rinsw.rejected_nonfinite,
@@ -102,7 +102,8 @@ pub fn replay_cmd(a: ReplayArgs) -> Result<()> {
         rinsw.rejected_range,
         rinsw.gaps,
         rinsw.updates,
-        rinsw.stops_refused
+        rinsw.stops_refused,
+        rinsw.stops_before_rest
     );
     if let Some(([r, p, y], [sr, sp, sy])) = mounting {
         println!(

@@ -249,7 +249,7 @@ fn pipeline_loop(
     let mut running = false;
     // Sample time of the last "still waiting for a stop" message.
     let mut last_wait_note: Option<f64> = None;
-    let mut refused_seen = 0;
+    let mut refused_seen = (0, 0);
     let tick = ping
         .unwrap_or(Duration::from_millis(500))
         .min(Duration::from_millis(500));
@@ -338,18 +338,26 @@ fn note_initialisation(gateway: &Gateway, running: &mut bool, last_note: &mut Op
     }
 }
 
-/// Say when the pipeline refuses a stop the detector flagged (its speed refutes it).
-fn note_refused_stop(gateway: &Gateway, seen: &mut u64) {
-    let refused = gateway.pipeline_counters().stops_refused;
-    if refused > *seen {
-        let t = gateway.last_output().map_or(f64::NAN, |o| o.t);
+/// Say when the pipeline refuses a stop the detector flagged (its speed refutes it), or holds
+/// one back because this IMU has not been seen at rest yet.
+fn note_refused_stop(gateway: &Gateway, seen: &mut (u64, u64)) {
+    let c = gateway.pipeline_counters();
+    let t = || gateway.last_output().map_or(f64::NAN, |o| o.t);
+    if c.stops_refused > seen.0 {
         tracing::warn!(
-            t,
-            refused,
+            t = t(),
+            refused = c.stops_refused,
             "the detector flagged a stop that the filter's speed refutes: held back until it is believable"
         );
-        *seen = refused;
     }
+    if c.stops_before_rest > seen.1 {
+        tracing::info!(
+            t = t(),
+            held = c.stops_before_rest,
+            "the detector called a stop before the static test has seen this IMU at rest: held back until it has"
+        );
+    }
+    *seen = (c.stops_refused, c.stops_before_rest);
 }
 
 /// The state to save: the last running one, with the at-rest reference (none before the

@@ -491,6 +491,10 @@ impl Detector for LstmDetector {
         DetectorKind::Lstm
     }
 
+    fn waits_for_rest(&self) -> bool {
+        true
+    }
+
     fn step(&mut self, s: &ImuSample) -> Scores {
         if let Some(f) = self.front.push(s) {
             let x = self.cfg.normalisation.apply(&f);

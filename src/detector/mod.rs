@@ -170,6 +170,12 @@ pub trait Detector: Send {
     /// confident stop, the state file). Detectors that read their inputs relative to it keep
     /// a copy; the others ignore it.
     fn set_reference(&mut self, _reference: &RestSignature) {}
+    /// Whether its stop calls (z^VEL, z^ANG) wait until the static test has seen this IMU
+    /// at rest (`[pipeline.init] detector_waits_for_rest`): a learned detector's do, a
+    /// classical detector tuned for the IMU and the labels do not.
+    fn waits_for_rest(&self) -> bool {
+        false
+    }
 }
 
 /// Detects nothing: the filter becomes pure IMU integration.

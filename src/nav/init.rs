@@ -58,6 +58,11 @@ pub struct InitConfig {
     pub sigma_gyro_bias_unknown: f64,
     /// Initial 1-σ of velocity when starting from a given (moving) state, m/s.
     pub sigma_vel_given: f64,
+    /// The learned detector's stop calls (z^VEL, z^ANG) act only once the static test has
+    /// seen this IMU at rest in the session (or the state file carried its at-rest
+    /// reference). Until then its inputs have nothing of this IMU to be relative to, and on
+    /// an IMU it was not trained on it calls smooth driving a stop.
+    pub detector_waits_for_rest: bool,
 }
 
 impl Default for InitConfig {
@@ -76,6 +81,7 @@ impl Default for InitConfig {
             sigma_acc_bias: 0.05,
             sigma_gyro_bias_unknown: 1e-4,
             sigma_vel_given: 0.1,
+            detector_waits_for_rest: true,
         }
     }
 }

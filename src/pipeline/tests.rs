@@ -272,6 +272,102 @@ fn the_static_test_overrules_a_refused_stop() {
     assert!(f.x.chi.v.norm() < 1.0, "{}", f.x.chi.v);
 }
 
+/// A learned detector's stop call (z^VEL and z^ANG) over `[from, to)`: it waits for the
+/// IMU to be seen at rest.
+struct LearnedStopBetween(f64, f64);
+
+impl Detector for LearnedStopBetween {
+    fn kind(&self) -> DetectorKind {
+        DetectorKind::Lstm
+    }
+    fn step(&mut self, s: &ImuSample) -> Scores {
+        let on = s.t >= self.0 && s.t < self.1;
+        Scores::from_flags(MotionFlags {
+            vel: on,
+            ang: on,
+            ..MotionFlags::NONE
+        })
+    }
+    fn reset(&mut self) {}
+    fn waits_for_rest(&self) -> bool {
+        true
+    }
+}
+
+/// The cruise of [`cruise_with_stop`], with a learned detector's stop call over [1, 4) s.
+fn cruise_with_learned_stop(cfg: PipelineConfig) -> Pipeline {
+    let mut p = cruise_with_stop(cfg, 0.0, 0.0);
+    p.detector = Box::new(LearnedStopBetween(1.0, 4.0));
+    p
+}
+
+#[test]
+fn a_learned_detectors_stop_calls_wait_until_the_imu_is_seen_at_rest() {
+    // Shaking all along: the static test never sees this IMU at rest, and the call never
+    // acts, not even to be judged by the stop gate; it is counted once, and its scores are
+    // reported as they are.
+    let mut p = cruise_with_learned_stop(PipelineConfig::default());
+    for k in 0..500 {
+        let out = p.step(&vibrating(k as f64 * 0.01)).expect("valid");
+        assert!(!out.flags.vel && !out.flags.ang, "at {}", out.t);
+        let called = (1.0..4.0).contains(&out.t);
+        assert_eq!(out.scores.0[0] == 1.0, called, "at {}", out.t);
+    }
+    assert_eq!(p.counters().stops_refused, 0);
+    assert_eq!(p.counters().stops_before_rest, 1);
+    // Without the rule, the same call reaches the gate (which refuses it: 10 m/s).
+    let mut cfg = PipelineConfig::default();
+    cfg.init.detector_waits_for_rest = false;
+    let mut p = cruise_with_learned_stop(cfg);
+    let mut ang = false;
+    for k in 0..500 {
+        ang |= p
+            .step(&vibrating(k as f64 * 0.01))
+            .expect("valid")
+            .flags
+            .ang;
+    }
+    assert_eq!(p.counters().stops_refused, 1);
+    assert!(ang, "z^ANG acts");
+    // Still from 1 s on: the call acts from the static test's first still window on.
+    let mut p = cruise_with_learned_stop(PipelineConfig::default());
+    let mut first = None;
+    for k in 0..500 {
+        let t = k as f64 * 0.01;
+        let out = p
+            .step(&if t < 1.0 { vibrating(t) } else { rest(t) })
+            .expect("valid");
+        if out.flags.vel && first.is_none() {
+            first = Some(t);
+        }
+    }
+    let t = first.expect("the stop acts once the IMU was seen at rest");
+    let min = InitConfig::default().min_stop_s;
+    assert!((t - 1.0 - min).abs() < 0.05, "acts from {t}");
+    // A detector that does not learn its inputs (the oracle here) acts at once.
+    let mut p = cruise_with_stop(PipelineConfig::default(), 1.0, 4.0);
+    for k in 0..500 {
+        p.step(&vibrating(k as f64 * 0.01)).expect("valid");
+    }
+    assert_eq!(p.counters().stops_refused, 1);
+}
+
+#[test]
+fn a_saved_reference_lets_a_learned_detector_act_from_the_start() {
+    let w = {
+        let mut f = StopFinder::new(InitConfig::default().still(), 1.5);
+        (0..200).find_map(|k| f.push(&rest(k as f64 * 0.01)))
+    }
+    .expect("still");
+    let mut p = cruise_with_learned_stop(PipelineConfig::default())
+        .with_reference(RestSignature::from_window(&w));
+    for k in 0..500 {
+        p.step(&vibrating(k as f64 * 0.01)).expect("valid");
+    }
+    // Judged by the gate (and refused at 10 m/s): it acted.
+    assert_eq!(p.counters().stops_refused, 1);
+}
+
 /// Records the references it is given; detects nothing.
 struct Recorder {
     seen: std::sync::Arc<std::sync::Mutex<Vec<f64>>>,

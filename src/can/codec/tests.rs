@@ -564,6 +564,7 @@ fn counters() -> Counters {
         reinitialisations: 100,
         updates: 3,
         stops_refused: 0,
+        stops_before_rest: 0,
     }
 }
 
