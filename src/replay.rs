@@ -262,6 +262,17 @@ pub fn pipeline_scores(
     detector: Box<dyn Detector>,
     thresholds: Thresholds,
 ) -> Vec<crate::detector::Scores> {
+    pipeline_scores_and_rest(imu, detector, thresholds).0
+}
+
+/// [`pipeline_scores`], and the index of the first sample at which the pipeline had seen the
+/// IMU at rest ([`Pipeline::seen_at_rest`]; from there on a learned detector's stop calls
+/// act), if it ever did.
+pub fn pipeline_scores_and_rest(
+    imu: &[crate::nav::imu::ImuSample],
+    detector: Box<dyn Detector>,
+    thresholds: Thresholds,
+) -> (Vec<crate::detector::Scores>, Option<usize>) {
     let cfg = PipelineConfig {
         thresholds,
         pure_integration: true,
@@ -273,14 +284,21 @@ pub fn pipeline_scores(
     });
     let mut p = Pipeline::new(cfg, detector, init);
     let mut last = crate::detector::Scores::default();
-    imu.iter()
-        .map(|s| {
+    let mut seen = None;
+    let scores = imu
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
             if let Ok(o) = p.step(s) {
                 last = o.scores;
             }
+            if seen.is_none() && p.seen_at_rest() {
+                seen = Some(i);
+            }
             last
         })
-        .collect()
+        .collect();
+    (scores, seen)
 }
 
 /// Run one method over a sequence. Under [`InitChoice::Auto`] a drive that starts stopped is

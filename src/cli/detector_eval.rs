@@ -193,6 +193,10 @@ pub struct ModelEvaluation {
     /// Per profile, (threshold, confusion) at every threshold of [`sweep_thresholds`]
     /// (empty without a sweep).
     pub sweeps: [Vec<(f32, Confusion)>; 4],
+    /// The same two, over the samples from where the pipeline had seen the IMU at rest on:
+    /// where its stop calls act (`[pipeline.init] detector_waits_for_rest`).
+    pub after_rest: [Confusion; 4],
+    pub sweeps_after_rest: [Vec<(f32, Confusion)>; 4],
 }
 
 /// Score the model at `model_path` on `seqs` (with their `truths`) as the daemon runs it.
@@ -214,12 +218,18 @@ pub fn evaluate_model(
         lstm: [Confusion::default(); 4],
         held: [Confusion::default(); 4],
         sweeps: std::array::from_fn(|_| grid.iter().map(|&t| (t, Confusion::default())).collect()),
+        after_rest: [Confusion::default(); 4],
+        sweeps_after_rest: std::array::from_fn(|_| {
+            grid.iter().map(|&t| (t, Confusion::default())).collect()
+        }),
     };
     for (s, t) in seqs.iter().zip(truths) {
         // Inside the pipeline, as the daemon runs it (the invariant inputs read the at-rest
         // reference the pipeline gives).
         let det = LstmDetector::new(Model::load(model_path)?)?;
-        let scores = rinsw::replay::pipeline_scores(&s.imu, Box::new(det), thresholds);
+        let (scores, seen) =
+            rinsw::replay::pipeline_scores_and_rest(&s.imu, Box::new(det), thresholds);
+        let after = t.from_sample(seen);
         let pred: Vec<_> = scores.iter().map(|x| thresholds.flags(x)).collect();
         let block = if invariant {
             // 0.1 s blocks at this drive's rate.
@@ -233,10 +243,17 @@ pub fn evaluate_model(
         for p in Profile::ALL {
             ev.lstm[p.index()] += t.confusion(&pred, p);
             ev.held[p.index()] += t.confusion(&held, p);
+            ev.after_rest[p.index()] += after.confusion(&pred, p);
             if sweep {
                 for (acc, c) in ev.sweeps[p.index()]
                     .iter_mut()
                     .zip(t.sweep(&scores, p, &grid))
+                {
+                    acc.1 += c;
+                }
+                for (acc, c) in ev.sweeps_after_rest[p.index()]
+                    .iter_mut()
+                    .zip(after.sweep(&scores, p, &grid))
                 {
                     acc.1 += c;
                 }

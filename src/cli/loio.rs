@@ -21,10 +21,10 @@ use rinsw::detector::amvd::{Alignment, Statistic};
 use rinsw::detector::grid::{
     best_f1, default_gammas, grid_search, grid_table_in, WindowUnit, DEFAULT_WINDOWS,
 };
-use rinsw::detector::score::{best_precision, Truth};
+use rinsw::detector::score::{best_precision, Confusion, Truth};
 use rinsw::detector::train::TrainConfig;
 use rinsw::detector::Profile;
-use rinsw::report::detectors::{format_loio_table, HeldOut};
+use rinsw::report::detectors::{format_loio_table, AfterRest, HeldOut};
 use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
@@ -216,15 +216,31 @@ fn score_held_out(
     drop(m);
     let ev = crate::detector_eval::evaluate_model(model, &seqs, &truths, thresholds, true)?;
     let vel = Profile::Vel.index();
-    let lstm_best = RECALLS
-        .iter()
-        .map(|&r| {
-            (
-                r,
-                best_precision(&ev.sweeps[vel], r).map(|(th, c)| (c.precision(), th)),
-            )
-        })
-        .collect();
+    let best_at = |sweep: &[(f32, Confusion)]| -> Vec<(f64, Option<(f64, f32)>)> {
+        RECALLS
+            .iter()
+            .map(|&r| {
+                (
+                    r,
+                    best_precision(sweep, r).map(|(th, c)| (c.precision(), th)),
+                )
+            })
+            .collect()
+    };
+    let top_f1 = |sweep: &[(f32, Confusion)]| {
+        sweep
+            .iter()
+            .map(|(_, c)| c.f1())
+            .filter(|f| f.is_finite())
+            .fold(0.0, f64::max)
+    };
+    let lstm_best = best_at(&ev.sweeps[vel]);
+    let after_rest = AfterRest {
+        stop_samples: ev.after_rest[vel].tp + ev.after_rest[vel].fn_,
+        lstm: ev.after_rest[vel],
+        lstm_best: best_at(&ev.sweeps_after_rest[vel]),
+        lstm_best_f1: top_f1(&ev.sweeps_after_rest[vel]),
+    };
     // The fair AMVD: tuned on the training IMUs' drives, windows in seconds.
     let train_truths: Vec<Truth> = train.iter().map(truth).collect();
     let train_pairs: Vec<(&Sequence, &Truth)> = train.iter().zip(&train_truths).collect();
@@ -276,11 +292,7 @@ fn score_held_out(
         .filter(|(_, c)| c.tp > 0)
         .and_then(|(_, c)| best_precision(&ev.sweeps[vel], c.recall()))
         .map(|(th, c)| (c.precision(), th));
-    let lstm_best_f1 = ev.sweeps[vel]
-        .iter()
-        .map(|(_, c)| c.f1())
-        .filter(|f| f.is_finite())
-        .fold(0.0, f64::max);
+    let lstm_best_f1 = top_f1(&ev.sweeps[vel]);
     Ok(HeldOut {
         lstm_at_fair_recall,
         lstm_best_f1,
@@ -290,6 +302,7 @@ fn score_held_out(
         lstm: ev.lstm[vel],
         lstm_threshold: thresholds.vel,
         lstm_best,
+        after_rest,
         fair_amvd,
         ideal_amvd,
         model: model.display().to_string(),

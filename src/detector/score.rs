@@ -176,6 +176,15 @@ impl Truth {
         }
     }
 
+    /// The same truth scoring only the samples from `first` on (none when `None`): e.g. from
+    /// where the pipeline had seen the IMU at rest.
+    pub fn from_sample(&self, first: Option<usize>) -> Self {
+        let first = first.unwrap_or(self.labelled.len());
+        let mut t = self.clone();
+        t.labelled.iter_mut().take(first).for_each(|c| *c = false);
+        t
+    }
+
     /// Whether sample `i` counts for `profile`: the truth covers it and can label the profile.
     pub fn scored(&self, i: usize, profile: Profile) -> bool {
         profile.get(self.labels.available) && self.labelled.get(i).copied().unwrap_or(false)
@@ -310,6 +319,29 @@ mod tests {
         // A block of one sample is the truth itself.
         assert_eq!(truth.held(1), truth.labels.flags);
         assert_eq!(truth.held(0), truth.labels.flags);
+    }
+
+    #[test]
+    fn truth_from_a_sample_on_scores_only_the_rest() {
+        // Stopped for samples 25..75 of 100; a detector that flags everything.
+        let truth = Truth {
+            labels: Labels {
+                flags: (0..100).map(|i| vel((25..75).contains(&i))).collect(),
+                available: vel(true),
+            },
+            labelled: vec![true; 100],
+        };
+        let all = vec![vel(true); 100];
+        let c = truth.from_sample(Some(50)).confusion(&all, Profile::Vel);
+        assert_eq!((c.tp, c.fp, c.tn, c.fn_), (25, 25, 0, 0));
+        assert_eq!(truth.from_sample(Some(0)), truth);
+        assert_eq!(
+            truth
+                .from_sample(None)
+                .confusion(&all, Profile::Vel)
+                .total(),
+            0
+        );
     }
 
     #[test]

@@ -176,7 +176,21 @@ pub struct HeldOut {
     pub lstm_at_fair_recall: Option<(f64, f32)>,
     /// The best F1 of the LSTM over its thresholds.
     pub lstm_best_f1: f64,
+    /// The LSTM on the same drives from where the pipeline had seen the IMU at rest on.
+    pub after_rest: AfterRest,
     pub model: String,
+}
+
+/// The LSTM of a [`HeldOut`] row scored only where its stop calls act: from the sample at which
+/// the pipeline had seen the IMU at rest on (`[pipeline.init] detector_waits_for_rest`).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct AfterRest {
+    /// Stop samples from there on.
+    pub stop_samples: u64,
+    pub lstm: Confusion,
+    /// (recall floor, best precision, its threshold), as [`HeldOut::lstm_best`].
+    pub lstm_best: Vec<(f64, Option<(f64, f32)>)>,
+    pub lstm_best_f1: f64,
 }
 
 /// The leave-one-IMU-out Table II, as markdown (models/README.md).
@@ -194,11 +208,7 @@ pub fn format_loio_table(results: &[HeldOut]) -> String {
         floors.join(" / ")
     );
     for r in results {
-        let best: Vec<String> = r
-            .lstm_best
-            .iter()
-            .map(|(_, b)| b.map_or("–".into(), |(p, th)| format!("{p:.3} (at {th:.2})")))
-            .collect();
+        let best = best_cells(&r.lstm_best);
         let amvd = |a: &Option<(String, Confusion)>| {
             a.as_ref()
                 .map_or("–".into(), |(name, c)| format!("{} ({name})", pr(c)))
@@ -217,17 +227,47 @@ pub fn format_loio_table(results: &[HeldOut]) -> String {
             r.lstm_threshold,
             best.join(" / "),
             amvd(&r.fair_amvd),
-            r.lstm_at_fair_recall
-                .map_or("– (the fair AMVD finds no stop)".into(), |(p, th)| {
-                    format!("{p:.3} (at {th:.2})")
-                }),
+            r.lstm_at_fair_recall.map_or_else(
+                || match &r.fair_amvd {
+                    Some((_, c)) if c.tp > 0 => "– (the LSTM does not reach that recall)".into(),
+                    _ => "– (the fair AMVD finds no stop)".into(),
+                },
+                |(p, th)| format!("{p:.3} (at {th:.2})")
+            ),
             amvd(&r.ideal_amvd),
             r.lstm_best_f1,
             f1(&r.fair_amvd),
             f1(&r.ideal_amvd),
         );
     }
+    out += &format!(
+        "\nThe same LSTM from where the pipeline had seen the IMU at rest on (the static test's first still \
+         window): where its stop calls act\n\n\
+         | left out | stop samples from there (share) | LSTM at its threshold | LSTM best P at R ≥ {} | best F1 |\n\
+         |---|---|---|---|---|\n",
+        floors.join(" / ")
+    );
+    for r in results {
+        let a = &r.after_rest;
+        out += &format!(
+            "| {} | {} ({:.3}) | {} (at {:.2}) | {} | {:.3} |\n",
+            r.imu,
+            a.stop_samples,
+            a.stop_samples as f64 / r.stop_samples.max(1) as f64,
+            pr(&a.lstm),
+            r.lstm_threshold,
+            best_cells(&a.lstm_best).join(" / "),
+            a.lstm_best_f1,
+        );
+    }
     out
+}
+
+/// "P (at threshold)" per recall floor, "–" where the floor is not reached.
+fn best_cells(best: &[(f64, Option<(f64, f32)>)]) -> Vec<String> {
+    best.iter()
+        .map(|(_, b)| b.map_or("–".into(), |(p, th)| format!("{p:.3} (at {th:.2})")))
+        .collect()
 }
 
 #[cfg(test)]
@@ -359,6 +399,16 @@ mod tests {
             ideal_amvd: Some(("W=0.1 s".to_string(), conf(90, 1, 10))),
             lstm_at_fair_recall: Some((0.95, 0.5)),
             lstm_best_f1: 0.91,
+            after_rest: AfterRest {
+                stop_samples: 80,
+                lstm: conf(75, 5, 5),
+                lstm_best: vec![
+                    (0.5, Some((0.97, 0.4))),
+                    (0.8, Some((0.94, 0.3))),
+                    (0.9, None),
+                ],
+                lstm_best_f1: 0.95,
+            },
             model: "m".into(),
         };
         let vn100 = HeldOut {
@@ -372,16 +422,47 @@ mod tests {
             ideal_amvd: Some(("W=1 s".to_string(), conf(60, 30, 40))),
             lstm_at_fair_recall: None,
             lstm_best_f1: 0.46,
+            after_rest: AfterRest::default(),
             model: "m".into(),
         };
-        let rows = [wid, vn100];
+        // A fair AMVD whose recall the LSTM does not reach.
+        let kitti = HeldOut {
+            imu: "kitti".into(),
+            fair_amvd: Some(("W=5 s".to_string(), conf(95, 200, 5))),
+            lstm_at_fair_recall: None,
+            ..vn100.clone()
+        };
+        let rows = [wid, vn100, kitti];
         let text = format_loio_table(&rows);
-        let lines: Vec<&str> = text.lines().filter(|l| l.starts_with("| ")).collect();
+        let all: Vec<&str> = text.lines().filter(|l| l.starts_with("| ")).collect();
         assert_eq!(
-            lines.len(),
-            1 + rows.len(),
-            "header and one row per IMU:\n{text}"
+            all.len(),
+            2 * (1 + rows.len()),
+            "two tables, a header and one row per IMU each:\n{text}"
         );
+        let (lines, after) = all.split_at(1 + rows.len());
+        // The second: from where the IMU was seen at rest on.
+        assert!(after[0].contains("R ≥ 0.5 / 0.8 / 0.9"), "{}", after[0]);
+        for (line, r) in after[1..].iter().zip(&rows) {
+            let cells: Vec<&str> = line
+                .split(" | ")
+                .map(|c| c.trim_matches(['|', ' ']))
+                .collect();
+            let a = &r.after_rest;
+            let share = a.stop_samples as f64 / r.stop_samples as f64;
+            assert_eq!(cells.len(), 5, "{line}");
+            assert_eq!(cells[0], r.imu);
+            assert_eq!(cells[1], format!("{} ({share:.3})", a.stop_samples));
+            let pr = precision_recall(&a.lstm);
+            assert_eq!(cells[2], format!("{pr} (at {:.2})", r.lstm_threshold));
+            let best: Vec<String> = a
+                .lstm_best
+                .iter()
+                .map(|(_, b)| b.map_or("–".into(), |(p, th)| format!("{p:.3} (at {th:.2})")))
+                .collect();
+            assert_eq!(cells[3], best.join(" / "));
+            assert_eq!(cells[4], format!("{:.3}", a.lstm_best_f1));
+        }
         assert!(lines[0].contains("R ≥ 0.5 / 0.8 / 0.9"), "{}", lines[0]);
         let pr = |c: &Confusion| format!("{:.3} / {:.3}", c.precision(), c.recall());
         let f1 = |c: &Confusion| format!("{:.3}", c.f1());
@@ -408,8 +489,13 @@ mod tests {
             match &r.fair_amvd {
                 Some((name, c)) => {
                     assert_eq!(cells[4], format!("{} ({name})", pr(c)));
-                    let (p, th) = r.lstm_at_fair_recall.expect("set with a fair AMVD");
-                    assert_eq!(cells[5], format!("{p:.3} (at {th:.2})"));
+                    match r.lstm_at_fair_recall {
+                        Some((p, th)) => assert_eq!(cells[5], format!("{p:.3} (at {th:.2})")),
+                        None if c.tp > 0 => {
+                            assert!(cells[5].contains("does not reach"), "{}", cells[5])
+                        }
+                        None => assert!(cells[5].contains("finds no stop"), "{}", cells[5]),
+                    }
                     let want = format!("{:.3} / {} / {}", r.lstm_best_f1, f1(c), f1(ideal));
                     assert_eq!(cells[7], want);
                 }
