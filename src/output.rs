@@ -32,8 +32,9 @@ pub struct Counters {
     /// ([`crate::pipeline::Pipeline::step`]). Some are taken later: once the speed has come down to a stop, or
     /// the static test finds the car still.
     pub stops_refused: u64,
-    /// Stop calls (z^VEL or z^ANG, counted where they start) of a learned detector before the
-    /// static test had seen this IMU at rest, held back ([`crate::pipeline::Pipeline::step`], `[pipeline.init] detector_waits_for_rest`).
+    /// Stop calls (z^VEL or z^ANG, counted where they start) of a learned detector that the
+    /// filter would have acted on, held back because this IMU had not been seen at rest yet
+    /// (`[pipeline.init] detector_waits_for_rest`, [`crate::pipeline::Pipeline::seen_at_rest`]).
     pub stops_before_rest: u64,
 }
 

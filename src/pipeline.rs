@@ -179,6 +179,8 @@ pub struct Pipeline {
     stop: StopGate,
     /// A stop call of the detector is being held back ([`Self::before_rest`]).
     held_before_rest: bool,
+    /// Built to resume a saved filter ([`InitMode::Resume`]).
+    resumed: bool,
 }
 
 /// Where the detector's z^VEL stands with [`Pipeline::gate_stop`].
@@ -195,6 +197,7 @@ enum StopGate {
 
 impl Pipeline {
     pub fn new(cfg: PipelineConfig, detector: Box<dyn Detector>, init: InitMode) -> Self {
+        let resumed = matches!(init, InitMode::Resume(..));
         Self {
             stops: StopFinder::new(cfg.init.still(), cfg.init.min_stop_s),
             cfg,
@@ -212,6 +215,7 @@ impl Pipeline {
             },
             stop: StopGate::Moving,
             held_before_rest: false,
+            resumed,
         }
     }
 
@@ -240,32 +244,36 @@ impl Pipeline {
     }
 
     /// A learned detector's stop calls (z^VEL, z^ANG) are held back until this IMU has been
-    /// seen at rest: until the static test has found it still in the session, or a warm start
-    /// brought its at-rest reference (`[pipeline.init] detector_waits_for_rest`). Before that
-    /// its inputs have nothing of this IMU to be relative to, and on an IMU it was not
-    /// trained on it calls smooth driving a stop (leave-one-IMU-out KITTI: about as many
-    /// false as true stop samples before the first still window; `models/README.md`). Its
-    /// scores are reported as they are: Table II scores the detector, this is how the
-    /// pipeline uses it.
+    /// seen at rest ([`Self::seen_at_rest`], `[pipeline.init] detector_waits_for_rest`).
+    /// Before that it has nothing of this IMU to go by (the invariant inputs' at-rest
+    /// reference), and on an IMU it was not trained on it calls smooth driving a stop
+    /// (leave-one-IMU-out KITTI: about as many false as true stop samples before the first
+    /// still window; `models/README.md`). Its scores are reported as they are: Table II
+    /// scores the detector, this is how the pipeline uses it. A held call is counted where it
+    /// starts, if the filter would have acted on it.
     fn before_rest(&mut self, mut called: MotionFlags) -> MotionFlags {
         let waits = self.cfg.init.detector_waits_for_rest && self.detector.waits_for_rest();
         if waits && !self.seen_at_rest() {
             let call = called.vel || called.ang;
-            if call && !self.held_before_rest {
+            let acts = self.filter.is_some() && !self.cfg.pure_integration;
+            if call && acts && !self.held_before_rest {
                 self.counters.stops_before_rest += 1;
             }
-            self.held_before_rest = call;
+            self.held_before_rest = call && acts;
             called.vel = false;
             called.ang = false;
         }
         called
     }
 
-    /// Whether this IMU has been seen at rest: the static test found it still in this
-    /// session, or a warm start brought its at-rest reference. Until then a learned
-    /// detector's stop calls are held back ([`Self::before_rest`]).
+    /// Whether this IMU has been seen at rest: the static test found it still since the
+    /// pipeline was built (a long gap does not undo that: the IMU is the same), a warm start
+    /// brought its at-rest reference, or the pipeline resumes a saved filter (which started on
+    /// a still window of this IMU: the daemon starts no other way; an IMU whose still windows
+    /// are not white leaves no reference in the state file). Until then a learned detector's
+    /// stop calls are held back ([`Self::before_rest`]).
     pub fn seen_at_rest(&self) -> bool {
-        self.search.still > 0 || self.reference.is_some()
+        self.search.still > 0 || self.reference.is_some() || self.resumed
     }
 
     /// How the search for stops went.

@@ -252,11 +252,12 @@ pub fn init_pose_table(gt: &[GtSample]) -> Vec<(f64, f64, Vector3<f64>)> {
     rows
 }
 
-/// The scores `detector` gives over `imu` inside the pipeline, as the daemon runs it: the
-/// static test initialises the filter and hands the detector the vehicle's at-rest
-/// reference, refreshed at confident stops (the detector's own flags at `thresholds`). One
-/// per sample (a refused sample repeats the previous scores). Offline scoring must use this,
-/// not the detector alone: the invariant inputs read the reference.
+/// The scores `detector` gives over `imu` inside the pipeline, as the daemon runs it (with
+/// the default pipeline settings): the static test initialises the filter and hands the
+/// detector the vehicle's at-rest reference, the first white still window
+/// ([`Pipeline::reference`]). One per sample (a refused sample repeats the previous scores).
+/// Offline scoring must use this, not the detector alone: the invariant inputs read the
+/// reference.
 pub fn pipeline_scores(
     imu: &[crate::nav::imu::ImuSample],
     detector: Box<dyn Detector>,

@@ -2,6 +2,7 @@
 //! first stop on every IMU of `../shared/data` (KITTI's OXTS, WID's Xsens DOT, the NUANCE
 //! car's VN-100) and on simulated IMUs from consumer MEMS to navigation grade; it refuses a
 //! drive that never stops (comma2k19's highway) and a stop too short to align on, and says so.
+//! Until it has found the IMU still, the learned detector's stop calls do not act either.
 
 mod shared_data;
 
@@ -204,20 +205,39 @@ fn on_a_drive_started_moving_the_learned_detector_acts_once_the_imu_was_seen_at_
     let (r, _) = shared_data::run_lstm(&seq, &PipelineConfig::default());
     assert_eq!(r.init, InitChoice::Truth);
     assert!(r.counters.stops_before_rest > 0);
-    // The end of the static test's first still window, found here on its own.
+    // Where the scoring path (Table II after rest) says the pipeline had seen the IMU at rest,
+    // and the end of the static test's first still window found here on its own (to within
+    // one 0.1 s block: after the drive's 50 ms gap at 20 s this finder cuts its blocks one
+    // sample apart from the pipeline's).
+    let det = rinsw::detector::lstm::LstmDetector::new(
+        rinsw::detector::lstm::Model::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/models/rinsw-default.safetensors"
+        )))
+        .expect("the shipped model"),
+    )
+    .expect("detector");
+    let (_, at) = replay::pipeline_scores_and_rest(
+        &seq.imu,
+        Box::new(det),
+        rinsw::detector::Thresholds::default(),
+    );
+    let seen = seq.imu[at.expect("seen at rest")].t;
     let init = rinsw::nav::init::InitConfig::default();
     let mut finder = rinsw::nav::still::StopFinder::new(init.still(), init.min_stop_s);
-    let seen = seq
+    let own = seq
         .imu
         .iter()
         .find_map(|s| finder.push(s))
         .expect("a still window")
         .t_end;
+    assert!(
+        (seen - own).abs() <= 0.1,
+        "seen at rest at {seen}, window at {own}"
+    );
     assert!((22.0..28.0).contains(&seen), "seen at rest at {seen}");
-    // (To within one 0.1 s block: after the drive's 50 ms gap at 20 s this finder and the
-    // pipeline's cut their blocks one sample apart.)
     let (before, after): (Vec<&rinsw::output::NavOutput>, Vec<_>) =
-        r.outputs.iter().partition(|o| o.t < seen - 0.1);
+        r.outputs.iter().partition(|o| o.t < seen);
     let acted = before.iter().find(|o| o.flags.vel || o.flags.ang);
     assert!(acted.is_none(), "seen at rest at {seen}: {acted:?}");
     let stopped = after
@@ -235,7 +255,7 @@ fn on_a_drive_started_moving_the_learned_detector_acts_once_the_imu_was_seen_at_
     let early = r
         .outputs
         .iter()
-        .filter(|o| o.t < seen - 0.1 && (o.flags.vel || o.flags.ang))
+        .filter(|o| o.t < seen && (o.flags.vel || o.flags.ang))
         .count();
     assert!(early > 0, "no stop call before {seen}");
     assert_eq!(r.counters.stops_before_rest, 0);

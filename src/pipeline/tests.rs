@@ -344,12 +344,36 @@ fn a_learned_detectors_stop_calls_wait_until_the_imu_is_seen_at_rest() {
     let t = first.expect("the stop acts once the IMU was seen at rest");
     let min = InitConfig::default().min_stop_s;
     assert!((t - 1.0 - min).abs() < 0.05, "acts from {t}");
+    // Held, not refused (with the rule off the gate would refuse it at 1 s).
+    assert_eq!(p.counters().stops_refused, 0);
+    assert_eq!(p.counters().stops_before_rest, 1);
     // A detector that does not learn its inputs (the oracle here) acts at once.
     let mut p = cruise_with_stop(PipelineConfig::default(), 1.0, 4.0);
     for k in 0..500 {
         p.step(&vibrating(k as f64 * 0.01)).expect("valid");
     }
     assert_eq!(p.counters().stops_refused, 1);
+}
+
+#[test]
+fn a_resumed_filter_lets_a_learned_detector_act_from_the_start() {
+    // A warm start without a reference in the state file (an IMU whose still windows are not
+    // white): the saved filter started on a still window of this IMU.
+    let mut p = cruise_with_learned_stop(PipelineConfig::default());
+    let (x, cov) = match &p.init {
+        InitMode::Given(g) => **g,
+        other => panic!("{other:?}"),
+    };
+    p = Pipeline::new(
+        PipelineConfig::default(),
+        Box::new(LearnedStopBetween(1.0, 4.0)),
+        InitMode::Resume(Box::new((x, cov)), -0.01),
+    );
+    for k in 0..500 {
+        p.step(&vibrating(k as f64 * 0.01)).expect("valid");
+    }
+    assert_eq!(p.counters().stops_refused, 1);
+    assert_eq!(p.counters().stops_before_rest, 0);
 }
 
 #[test]

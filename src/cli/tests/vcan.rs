@@ -234,6 +234,18 @@ fn offline(records: &[LogRecord], init: InitMode) -> Offline {
 
 /// As [`offline`], with this configuration and input DBC.
 fn offline_with(cfg: &Config, db: &Database, records: &[LogRecord], init: InitMode) -> Offline {
+    offline_from(cfg, db, records, init, None)
+}
+
+/// As [`offline_with`], the pipeline holding the at-rest `reference` a warm start brings, as
+/// the daemon's does.
+fn offline_from(
+    cfg: &Config,
+    db: &Database,
+    records: &[LogRecord],
+    init: InitMode,
+    reference: Option<rinsw::nav::still::RestSignature>,
+) -> Offline {
     let mut asm = ImuAssembler::new(db, &cfg.can, cfg.pipeline.limits.range()).expect("assembler");
     let ids: Vec<(u32, bool)> = asm.input_ids().collect();
     let (det, thresholds) = cfg
@@ -249,6 +261,9 @@ fn offline_with(cfg: &Config, db: &Database, records: &[LogRecord], init: InitMo
         det,
         init,
     );
+    if let Some(r) = reference {
+        p = p.with_reference(r);
+    }
     let mut outputs = Vec::new();
     let mut frames_in = 0;
     for r in records {
@@ -344,12 +359,14 @@ fn resume(
     let listener = listen();
     play(records);
     let from = state.to_nav(&rinsw::nav::iekf::FilterConfig::default());
-    finish(
-        daemon,
-        listener,
+    let off = offline_from(
+        &Config::default(),
+        &db(),
         records,
         InitMode::Resume(Box::new(from), state.t),
-    )
+        state.rest_reference,
+    );
+    finish_with(daemon, listener, off)
 }
 
 fn finish_with(daemon: DaemonChild, listener: Listener, off: Offline) -> Finished {
