@@ -91,6 +91,15 @@ pub fn detector_eval_cmd(a: DetectorEvalArgs) -> Result<()> {
             profile: p,
             confusion: lstm[p.index()],
         });
+        if matches!(p, Profile::Vel | Profile::Ang) {
+            // Where its stop calls act: from where the pipeline had seen the IMU at rest on
+            // (`[pipeline.init] detector_waits_for_rest`).
+            rows.push(DetectorRow {
+                name: "LSTM once seen at rest".into(),
+                profile: p,
+                confusion: ev.after_rest[p.index()],
+            });
+        }
         if p == Profile::Vel {
             // The static test that initialises the filter, as a zero-velocity detector: every
             // sample of a window it finds still.
