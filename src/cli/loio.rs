@@ -52,6 +52,9 @@ pub struct LoioArgs {
     /// (1 = none, the shipped recipe).
     #[arg(long, default_value_t = TrainConfig::default().boundary_weight)]
     pub boundary_weight: f32,
+    /// No z^VEL / z^ANG loss before a training window's first still window (experiment).
+    #[arg(long)]
+    pub mask_before_rest: bool,
     /// Score the models already in --out instead of training them.
     #[arg(long)]
     pub reuse: bool,
@@ -132,6 +135,7 @@ pub fn loio_cmd(a: LoioArgs) -> Result<()> {
             };
             let cfg = TrainConfig {
                 boundary_weight: a.boundary_weight,
+                mask_before_rest: a.mask_before_rest,
                 ..training_config(a.seed, a.max_epochs, a.minutes)
             };
             let command = std::env::args().collect::<Vec<_>>().join(" ");

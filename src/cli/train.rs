@@ -114,6 +114,10 @@ pub struct TrainArgs {
     pub boundary_weight: f32,
     #[arg(long, default_value_t = TrainConfig::default().boundary_s)]
     pub boundary_s: f64,
+    /// No z_vel / z_ang loss before a training window's first still window: the pipeline
+    /// holds those calls back until the IMU has been seen at rest (models/README.md).
+    #[arg(long)]
+    pub mask_before_rest: bool,
     /// Largest mounting rotation of the augmentation, degrees (default: 3 × --augment).
     #[arg(long)]
     pub mount_deg: Option<f64>,
@@ -232,6 +236,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<()> {
         profile_weight,
         boundary_weight: a.boundary_weight,
         boundary_s: a.boundary_s,
+        mask_before_rest: a.mask_before_rest,
         augment: rinsw::detector::train::augment::Augment {
             gyro_noise: d.gyro_noise * a.augment,
             acc_noise: d.acc_noise * a.augment,

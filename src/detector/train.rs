@@ -71,6 +71,9 @@ pub struct TrainConfig {
     /// deceleration into a stop, its first seconds, the moment it ends.
     pub boundary_weight: f32,
     pub boundary_s: f64,
+    /// No z^VEL / z^ANG loss before a window's first still window: the pipeline holds those
+    /// calls back until the IMU has been seen at rest (`Pipeline::before_rest`).
+    pub mask_before_rest: bool,
 }
 
 impl TrainConfig {
@@ -114,6 +117,7 @@ impl Default for TrainConfig {
             profile_weight: [1.0; 4],
             boundary_weight: 1.0,
             boundary_s: 2.0,
+            mask_before_rest: false,
         }
     }
 }

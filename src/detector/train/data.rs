@@ -139,6 +139,8 @@ pub(super) struct LossWeights {
     /// The rate that turns `boundary_s` into samples: the first drive's for raw inputs (as
     /// trained before multi-rate data), each drive's own (`None`) for invariant inputs.
     rate: Option<f64>,
+    /// z^VEL and z^ANG count before the window's first still window.
+    before_rest: bool,
 }
 
 impl LossWeights {
@@ -147,6 +149,7 @@ impl LossWeights {
         boundary: 1.0,
         boundary_s: 0.0,
         rate: None,
+        before_rest: true,
     };
 
     pub(super) fn of(cfg: &TrainConfig, rate: Option<f64>) -> Self {
@@ -155,6 +158,7 @@ impl LossWeights {
             boundary: cfg.boundary_weight,
             boundary_s: cfg.boundary_s.max(0.0),
             rate,
+            before_rest: !cfg.mask_before_rest,
         }
     }
 
@@ -219,7 +223,19 @@ pub(super) fn window(
         .iter()
         .map(|&i| targets(seq.flags[source(i)]))
         .collect();
-    let m = ends.iter().map(|&i| weights.at(seq, source(i))).collect();
+    let mut m: Vec<[f32; 4]> = ends.iter().map(|&i| weights.at(seq, source(i))).collect();
+    if !weights.before_rest {
+        let init = InitConfig::default();
+        let mut finder = StopFinder::new(init.still(), init.min_stop_s);
+        let seen = imu
+            .iter()
+            .position(|s| finder.push(s).is_some())
+            .unwrap_or(usize::MAX);
+        for (w, _) in m.iter_mut().zip(&ends).filter(|(_, &i)| i < seen) {
+            w[0] = 0.0;
+            w[1] = 0.0;
+        }
+    }
     Window { x, y, m }
 }
 

@@ -148,6 +148,52 @@ fn exact_only() -> Augment {
 }
 
 #[test]
+fn masked_before_rest_vel_and_ang_count_from_the_first_still_window_on() {
+    // Moving for the first 4 s, then still: the static test's first window ends 1.5 s later.
+    let mut seq = stop_seq();
+    for (i, s) in seq.imu.iter_mut().enumerate().take(400) {
+        s.acc.x += (i as f64 * 0.02).sin();
+    }
+    seq.mask = vec![[true; 4]; seq.imu.len()];
+    let init = crate::nav::init::InitConfig::default();
+    let mut finder = crate::nav::still::StopFinder::new(init.still(), init.min_stop_s);
+    let seen = seq
+        .imu
+        .iter()
+        .position(|s| finder.push(s).is_some())
+        .expect("still");
+    assert!((540..=560).contains(&seen), "{seen}");
+    let mc = tiny_config(&seq);
+    let masked = TrainConfig {
+        mask_before_rest: true,
+        ..TrainConfig::default()
+    };
+    let w = window(&seq, 0, 1000, 0, &mc, &LossWeights::of(&masked, None), None);
+    let plain = window(
+        &seq,
+        0,
+        1000,
+        0,
+        &mc,
+        &LossWeights::of(&TrainConfig::default(), None),
+        None,
+    );
+    assert_eq!(w.m.len(), plain.m.len());
+    // A prefix of blocks (those ending before `seen`, 10 samples each) loses z^VEL and z^ANG.
+    let held = w.m.iter().take_while(|m| m[0] == 0.0).count();
+    assert!(held.abs_diff(seen / 10) <= 1, "{held} blocks for {seen}");
+    for (k, (m, p)) in w.m.iter().zip(&plain.m).enumerate() {
+        assert_eq!(m[2..], p[2..], "block {k}");
+        if k < held {
+            assert_eq!(m[1], 0.0, "block {k}");
+            assert!(p[0] > 0.0 && p[1] > 0.0);
+        } else {
+            assert_eq!(m, p, "block {k}");
+        }
+    }
+}
+
+#[test]
 fn mirroring_turns_a_left_turn_into_a_right_turn() {
     let seq = stop_seq();
     let mc = tiny_config(&seq);
