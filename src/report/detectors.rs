@@ -441,13 +441,21 @@ mod tests {
             "two tables, a header and one row per IMU each:\n{text}"
         );
         let (lines, after) = all.split_at(1 + rows.len());
+        let cells = |line: &str| -> Vec<String> {
+            line.split(" | ")
+                .map(|c| c.trim_matches(['|', ' ']).to_string())
+                .collect()
+        };
+        let best = |b: &[(f64, Option<(f64, f32)>)]| -> String {
+            b.iter()
+                .map(|(_, b)| b.map_or("–".into(), |(p, th)| format!("{p:.3} (at {th:.2})")))
+                .collect::<Vec<String>>()
+                .join(" / ")
+        };
         // The second: from where the IMU was seen at rest on.
         assert!(after[0].contains("R ≥ 0.5 / 0.8 / 0.9"), "{}", after[0]);
         for (line, r) in after[1..].iter().zip(&rows) {
-            let cells: Vec<&str> = line
-                .split(" | ")
-                .map(|c| c.trim_matches(['|', ' ']))
-                .collect();
+            let cells = cells(line);
             let a = &r.after_rest;
             let share = a.stop_samples as f64 / r.stop_samples as f64;
             assert_eq!(cells.len(), 5, "{line}");
@@ -455,22 +463,14 @@ mod tests {
             assert_eq!(cells[1], format!("{} ({share:.3})", a.stop_samples));
             let pr = precision_recall(&a.lstm);
             assert_eq!(cells[2], format!("{pr} (at {:.2})", r.lstm_threshold));
-            let best: Vec<String> = a
-                .lstm_best
-                .iter()
-                .map(|(_, b)| b.map_or("–".into(), |(p, th)| format!("{p:.3} (at {th:.2})")))
-                .collect();
-            assert_eq!(cells[3], best.join(" / "));
+            assert_eq!(cells[3], best(&a.lstm_best));
             assert_eq!(cells[4], format!("{:.3}", a.lstm_best_f1));
         }
         assert!(lines[0].contains("R ≥ 0.5 / 0.8 / 0.9"), "{}", lines[0]);
         let pr = |c: &Confusion| format!("{:.3} / {:.3}", c.precision(), c.recall());
         let f1 = |c: &Confusion| format!("{:.3}", c.f1());
         for (line, r) in lines[1..].iter().zip(&rows) {
-            let cells: Vec<&str> = line
-                .split(" | ")
-                .map(|c| c.trim_matches(['|', ' ']))
-                .collect();
+            let cells = cells(line);
             assert_eq!(cells.len(), 8, "{line}");
             assert_eq!(cells[0], r.imu);
             assert_eq!(cells[1], format!("{} ({})", r.scored.len(), r.stop_samples));
@@ -478,12 +478,7 @@ mod tests {
                 cells[2],
                 format!("{} (at {:.2})", pr(&r.lstm), r.lstm_threshold)
             );
-            let best: Vec<String> = r
-                .lstm_best
-                .iter()
-                .map(|(_, b)| b.map_or("–".into(), |(p, th)| format!("{p:.3} (at {th:.2})")))
-                .collect();
-            assert_eq!(cells[3], best.join(" / "));
+            assert_eq!(cells[3], best(&r.lstm_best));
             let (ideal_name, ideal) = r.ideal_amvd.as_ref().expect("an ideal AMVD");
             assert_eq!(cells[6], format!("{} ({ideal_name})", pr(ideal)));
             match &r.fair_amvd {
