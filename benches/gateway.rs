@@ -1,5 +1,6 @@
 //! The gateway per IMU sample: its three input frames decoded and assembled, detector +
-//! IEKF, ten output frames encoded (`Gateway::on_frame`, no I/O). One rayon thread.
+//! IEKF (with the fixed or the learned covariances of y_lat / y_up), ten output frames encoded
+//! (`Gateway::on_frame`, no I/O). One rayon thread.
 
 use criterion::Criterion;
 use rinsw::can::codec::assembler::ImuAssembler;
@@ -8,30 +9,26 @@ use rinsw::can::codec::imu_encoder::ImuEncoder;
 use rinsw::can::codec::nav::NavEncoder;
 use rinsw::can::dbc::Database;
 use rinsw::can::CanFrame;
+use rinsw::config::Config;
+use rinsw::covariance::Covariances;
 use rinsw::daemon::gateway::Gateway;
-use rinsw::detector::spec::DetectorSpec;
 use rinsw::detector::DetectorKind;
-use rinsw::pipeline::{InitMode, InitPose, InputLimits, Pipeline, PipelineConfig};
+use rinsw::pipeline::{InitMode, InitPose, InputLimits};
 use rinsw::sim::{simulate, urban_drive, ImuErrors};
 use std::hint::black_box;
 
-fn gateway(db: &Database, kind: DetectorKind) -> Gateway {
+/// The daemon's pipeline (`Config::pipeline`) with detector `kind` and the y_lat / y_up noise
+/// `covariances`.
+fn gateway(db: &Database, kind: DetectorKind, covariances: Covariances) -> Gateway {
     let codec = CodecConfig::default();
-    let (det, thresholds) = DetectorSpec::new(kind)
-        .build(None, Default::default())
-        .expect("detector");
+    let mut cfg = Config::default();
+    cfg.detector.kind = kind;
+    cfg.pipeline.filter.covariances = covariances;
     let init = InitMode::Stop(InitPose::Fixed {
         yaw: 0.0,
         position: nalgebra::Vector3::zeros(),
     });
-    let pipeline = Pipeline::new(
-        PipelineConfig {
-            thresholds,
-            ..Default::default()
-        },
-        det,
-        init,
-    );
+    let pipeline = cfg.pipeline(init).expect("pipeline");
     Gateway::new(
         ImuAssembler::new(db, &codec, InputLimits::default().range()).expect("assembler"),
         pipeline,
@@ -55,12 +52,16 @@ fn bench(c: &mut Criterion) {
         .iter()
         .map(|s| (s.t, enc.encode(s).expect("encode").frames().to_vec()))
         .collect();
-    for kind in [DetectorKind::Lstm, DetectorKind::Amvd] {
-        let mut g = gateway(&db, kind);
+    for (kind, cov) in [
+        (DetectorKind::Lstm, Covariances::Fixed),
+        (DetectorKind::Lstm, Covariances::Learned),
+        (DetectorKind::Amvd, Covariances::Fixed),
+    ] {
+        let mut g = gateway(&db, kind, cov);
         let mut i = 0usize;
         c.bench_function(
             &format!(
-                "gateway/{kind:?}: 3 frames in, pipeline, {} frames out, per sample",
+                "gateway/{kind:?}, {cov} covariances: 3 frames in, pipeline, {} frames out, per sample",
                 rinsw::can::codec::nav::NAV_FRAMES
             ),
             |b| {
@@ -68,7 +69,7 @@ fn bench(c: &mut Criterion) {
                     let (t, fs) = &frames[i % frames.len()];
                     // Past the end of the drive, time would go backwards: start a new gateway.
                     if i > 0 && i.is_multiple_of(frames.len()) {
-                        g = gateway(&db, kind);
+                        g = gateway(&db, kind, cov);
                     }
                     i += 1;
                     for f in fs {

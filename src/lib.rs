@@ -9,6 +9,7 @@
 
 pub mod can;
 pub mod config;
+pub mod covariance;
 pub mod daemon;
 pub mod dataset;
 pub mod detector;

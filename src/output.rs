@@ -66,4 +66,6 @@ pub struct NavOutput {
     pub gap: bool,
     /// Pseudo-measurement rows used at this sample.
     pub update_rows: u8,
+    /// The factors on N_lat, N_up at this sample (1, 1: the fixed N).
+    pub noise: crate::nav::iekf::NoiseScale,
 }

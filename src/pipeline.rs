@@ -13,6 +13,7 @@
 //! - dt > `max_gap_s`: the vehicle may have done anything meanwhile; the filter goes back to
 //!   initialising, keeping the last position and heading as the pose to restart from.
 
+use crate::covariance::NoiseModel;
 use crate::detector::DetectorKind;
 use crate::detector::{Detector, Thresholds};
 use crate::nav::iekf::{Cov, ErrVec, FilterConfig, Iekf, ImuInput, NavState};
@@ -39,6 +40,14 @@ pub struct InputLimits {
     pub gap_s: f64,
     /// An interval longer than this restarts the initialisation, s.
     pub max_gap_s: f64,
+    /// What the inputs may have done across a gap that the two samples bracketing it do not
+    /// tell, as a constant error of the interpolated rate, rad/s, and specific force, m/s²:
+    /// the attitude's and velocity's variances grow by (σ dt)² ([`Iekf::inflate_gap`]). A
+    /// car's yaw rate changes by tenths of rad/s within a second of a turn; the white noise
+    /// of Q alone gave a 1.6 s gap in a turn 0.07° of heading σ, and the filter could not
+    /// undo the degrees it had lost (2011_09_30_drive_0018).
+    pub gap_gyro_sigma: f64,
+    pub gap_acc_sigma: f64,
 }
 
 impl Default for InputLimits {
@@ -48,6 +57,8 @@ impl Default for InputLimits {
             max_acc: 160.0,
             gap_s: 0.05,
             max_gap_s: 10.0,
+            gap_gyro_sigma: 0.1,
+            gap_acc_sigma: 1.0,
         }
     }
 }
@@ -165,6 +176,8 @@ impl StopSearch {
 pub struct Pipeline {
     cfg: PipelineConfig,
     detector: Box<dyn Detector>,
+    /// The learned noise of y_lat / y_up ([`Self::with_noise`]); `None`: the fixed N.
+    noise: Option<Box<dyn NoiseModel>>,
     init: InitMode,
     stops: StopFinder,
     filter: Option<Iekf>,
@@ -202,6 +215,7 @@ impl Pipeline {
             stops: StopFinder::new(cfg.init.still(), cfg.init.min_stop_s),
             cfg,
             detector,
+            noise: None,
             init,
             filter: None,
             prev: None,
@@ -226,8 +240,26 @@ impl Pipeline {
         self
     }
 
+    /// Scale the noise of y_lat and y_up at every sample as `noise` says
+    /// ([`crate::covariance`]); without it the filter uses the fixed N.
+    pub fn with_noise(mut self, mut noise: Box<dyn NoiseModel>) -> Self {
+        if let Some(r) = &self.reference {
+            noise.set_reference(r);
+        }
+        self.noise = Some(noise);
+        self
+    }
+
+    /// Whether a noise model scales N ([`Self::with_noise`]).
+    pub fn learned_noise(&self) -> bool {
+        self.noise.is_some()
+    }
+
     fn set_reference(&mut self, r: RestSignature) {
         self.detector.set_reference(&r);
+        if let Some(n) = &mut self.noise {
+            n.set_reference(&r);
+        }
         self.reference = Some(r);
     }
 
@@ -317,6 +349,7 @@ impl Pipeline {
         self.counters.accepted += 1;
 
         let scores = self.detector.step(s);
+        let noise = self.noise.as_mut().map(|n| n.step(s));
         let mut update_rows = 0;
         let still = self.push_stop_finder(s);
         let called = self.before_rest(self.cfg.thresholds.flags(&scores));
@@ -337,7 +370,14 @@ impl Pipeline {
                     ImuInput::from(&prev)
                 };
                 filter.propagate(&u_prev, s.t - prev.t, z);
+                if gap {
+                    let l = &self.cfg.limits;
+                    filter.inflate_gap(s.t - prev.t, l.gap_gyro_sigma, l.gap_acc_sigma);
+                }
                 if !self.cfg.pure_integration {
+                    if let Some(k) = noise {
+                        filter.set_noise_scale(k);
+                    }
                     update_rows = filter.update(&ImuInput::from(s), z);
                 }
             }
@@ -364,6 +404,7 @@ impl Pipeline {
                     flags,
                     gap,
                     update_rows: update_rows as u8,
+                    noise: f.noise_scale(),
                 }
             }
             None => NavOutput {
@@ -385,6 +426,7 @@ impl Pipeline {
                 flags,
                 gap,
                 update_rows: 0,
+                noise: noise.unwrap_or_default(),
             },
         })
     }
@@ -522,6 +564,9 @@ impl Pipeline {
         self.stops.restart();
         self.reference_measured = false;
         self.detector.reset();
+        if let Some(n) = &mut self.noise {
+            n.reset();
+        }
     }
 }
 

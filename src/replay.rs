@@ -3,6 +3,7 @@
 //! (DESIGN.md "Evaluation protocol"), runs `Pipeline::step` over every sample, and collects
 //! the outputs. No files are touched here; the CLI writes them.
 
+use crate::covariance::{Covariances, LearnedNoise, NoiseModel};
 use crate::dataset::labels::{ground_truth_labels, LabelConfig};
 use crate::dataset::{GtSample, Sequence};
 use crate::detector::oracle::OracleDetector;
@@ -64,6 +65,32 @@ pub enum ReplayError {
     Empty(String),
     #[error(transparent)]
     Detector(#[from] BuildError),
+    #[error("{0}: {1}")]
+    Covariance(String, crate::covariance::CovError),
+}
+
+/// What feeds the pipeline's pseudo-measurements in one run: the detector, its thresholds,
+/// and the learned noise model if any ([`run_parts`]).
+pub struct Parts {
+    pub detector: Box<dyn Detector>,
+    pub thresholds: Thresholds,
+    pub noise: Option<Box<dyn NoiseModel>>,
+}
+
+/// The IMU's rate, Hz: the inverse of the median sample interval (0 for fewer than two
+/// samples).
+pub fn imu_rate_hz(seq: &Sequence) -> f64 {
+    let mut dt: Vec<f64> = seq.imu.windows(2).map(|w| w[1].t - w[0].t).collect();
+    if dt.is_empty() {
+        return 0.0;
+    }
+    let mid = dt.len() / 2;
+    let (_, m, _) = dt.select_nth_unstable_by(mid, f64::total_cmp);
+    if *m > 0.0 {
+        1.0 / *m
+    } else {
+        0.0
+    }
 }
 
 /// The result of one run.
@@ -85,6 +112,10 @@ pub struct Run {
     /// Under `--init auto`, a drive that starts stopped but on which the static test found no
     /// stop is run from the truth instead: why (the stop search, in one line).
     pub fell_back: Option<String>,
+    /// The learned covariance model scaled N ([`crate::covariance`]).
+    pub learned_noise: bool,
+    /// Under `covariances = "auto"`, why the fixed N was used instead.
+    pub noise_note: Option<String>,
 }
 
 impl Run {
@@ -126,7 +157,7 @@ impl Run {
 }
 
 /// The oracle of a drive: its ground-truth labels (paper Sec. V-B) at its IMU samples.
-fn oracle(seq: &Sequence) -> Result<OracleDetector, ReplayError> {
+pub fn oracle(seq: &Sequence) -> Result<OracleDetector, ReplayError> {
     if seq.gt.is_empty() {
         return Err(ReplayError::NoTruthForOracle(seq.name.clone()));
     }
@@ -315,6 +346,54 @@ pub fn run(
     cfg: &PipelineConfig,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Run, ReplayError> {
+    let mut noise_note = None;
+    let model = match (cfg.filter.covariances, &detector.covariances) {
+        (Covariances::Fixed, _) | (_, None) => None,
+        (mode, Some(m)) => {
+            let rate = imu_rate_hz(seq);
+            match m.check_rate(rate) {
+                Ok(()) => Some(m),
+                Err(e) if mode == Covariances::Learned => {
+                    return Err(ReplayError::Covariance(seq.name.clone(), e))
+                }
+                Err(_) => {
+                    let [lo, hi] = m.cfg.rates_hz;
+                    noise_note = Some(format!(
+                        "fixed covariances: the covariance model takes IMUs of {lo:.0}–{hi:.0} Hz, this one runs at {rate:.1} Hz"
+                    ));
+                    None
+                }
+            }
+        }
+    };
+    let mut parts = || -> Result<Parts, ReplayError> {
+        let oracle = match detector.kind {
+            DetectorKind::Oracle => Some(oracle(seq)?),
+            _ => None,
+        };
+        let (det, thresholds) = detector.build(oracle, cfg.thresholds)?;
+        let noise = model.map(|m| Box::new(LearnedNoise::new(m.clone())) as Box<dyn NoiseModel>);
+        Ok(Parts {
+            detector: det,
+            thresholds,
+            noise,
+        })
+    };
+    let mut r = run_parts(seq, method, &mut parts, init, cfg, progress)?;
+    r.noise_note = noise_note;
+    Ok(r)
+}
+
+/// [`run`] with the detector and noise model `parts` builds (once per attempt: a fallback to
+/// the truth start builds them again).
+pub fn run_parts(
+    seq: &Sequence,
+    method: Method,
+    parts: &mut dyn FnMut() -> Result<Parts, ReplayError>,
+    init: InitChoice,
+    cfg: &PipelineConfig,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Run, ReplayError> {
     let auto = init == InitChoice::Auto;
     let has_truth_start = seq.gt.first().is_some_and(|g| g.q.is_some());
     let first = seq
@@ -358,17 +437,20 @@ pub fn run(
         }),
         _ => InitMode::Stop(InitPose::Table(init_pose_table(&seq.gt))),
     };
-    let oracle = match detector.kind {
-        DetectorKind::Oracle => Some(oracle(seq)?),
-        _ => None,
-    };
-    let (det, thresholds) = detector.build(oracle, cfg.thresholds)?;
+    let Parts {
+        detector: det,
+        thresholds,
+        noise,
+    } = parts()?;
     let run_cfg = PipelineConfig {
         pure_integration: method == Method::Imu,
         thresholds,
         ..*cfg
     };
     let mut pipeline = Pipeline::new(run_cfg, det, mode);
+    if let Some(n) = noise {
+        pipeline = pipeline.with_noise(n);
+    }
     let mut outputs = Vec::with_capacity(seq.imu.len());
     let mut rejected = Vec::new();
     let n = seq.imu.len();
@@ -392,10 +474,12 @@ pub fn run(
         search: *pipeline.stop_search(),
         reference: pipeline.reference().copied(),
         fell_back: None,
+        learned_noise: pipeline.learned_noise(),
+        noise_note: None,
     };
     match r.never_initialised(cfg) {
         Some(why) if auto && init == InitChoice::Stop && has_truth_start => {
-            match run(seq, method, detector, InitChoice::Truth, cfg, progress) {
+            match run_parts(seq, method, parts, InitChoice::Truth, cfg, progress) {
                 Ok(t) => Ok(Run {
                     fell_back: Some(why),
                     ..t

@@ -23,6 +23,8 @@ pub struct TableRow {
     pub method: String,
     pub detector: String,
     pub init: InitChoice,
+    /// The noise of y_lat / y_up: "learned" or "fixed" ([`crate::covariance`]).
+    pub covariances: String,
     /// The figures of [`eval::evaluate`], in the JSON at this level.
     #[serde(flatten)]
     pub metrics: Metrics,
@@ -58,6 +60,12 @@ impl TableRow {
             method: run.method.label().to_string(),
             detector: format!("{detector:?}").to_lowercase(),
             init: run.init,
+            covariances: if run.learned_noise {
+                "learned"
+            } else {
+                "fixed"
+            }
+            .to_string(),
             metrics,
             mounting_rpy_deg: final_mounting(run).map(|m| m.0),
             mounting_sigma_deg: final_mounting(run).map(|m| m.1),
@@ -155,10 +163,20 @@ pub fn format_table(rows: &[TableRow]) -> String {
     }
     let methods = ["IMU", "RINS-W"];
     let det = rows.first().map(|r| r.detector.as_str()).unwrap_or("");
+    let filtered: Vec<&TableRow> = rows.iter().filter(|r| r.method == "RINS-W").collect();
+    let learned = filtered
+        .iter()
+        .filter(|r| r.covariances == "learned")
+        .count();
+    let cov = match learned {
+        0 => "fixed".to_string(),
+        n if n == filtered.len() => "learned".to_string(),
+        n => format!("learned on {n} of {}, fixed on the others", filtered.len()),
+    };
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "Table I — m-ATE / aligned m-ATE / final error (m), t_rel (%); RINS-W detector: {det}"
+        "Table I — m-ATE / aligned m-ATE / final error (m), t_rel (%); RINS-W detector: {det}, covariances: {cov}"
     );
     let _ = writeln!(
         out,
@@ -220,7 +238,8 @@ pub fn format_table(rows: &[TableRow]) -> String {
 /// Per-sample CSV, in the vehicle frame: position, world velocity, vehicle-frame velocity,
 /// the vehicle's attitude (rad), biases, 1-σ, flags, scores, and the IMU's mounting (vehicle ←
 /// IMU, degrees) with its 1-σ (degrees, about the IMU's axes), the slip angle at the IMU
-/// with its 1-σ (degrees; NaN below 0.5 m/s) and the slip model's d and k.
+/// with its 1-σ (degrees; NaN below 0.5 m/s), the slip model's d and k, and the factors on
+/// N_lat, N_up ([`crate::covariance`]; 1 with the fixed N).
 pub fn write_samples_csv(mut w: impl Write, outputs: &[NavOutput]) -> io::Result<()> {
     writeln!(
         w,
@@ -228,7 +247,7 @@ pub fn write_samples_csv(mut w: impl Write, outputs: &[NavOutput]) -> io::Result
          sigma_rot_x,sigma_rot_y,sigma_rot_z,sigma_vx,sigma_vy,sigma_vz,sigma_px,sigma_py,sigma_pz,\
          z_vel,z_ang,z_lat,z_up,s_vel,s_ang,s_lat,s_up,gap,\
          mount_roll_deg,mount_pitch_deg,mount_yaw_deg,sigma_mount_x_deg,sigma_mount_y_deg,sigma_mount_z_deg,\
-         slip_deg,sigma_slip_deg,slip_lever_m,slip_compliance_deg_per_mps2"
+         slip_deg,sigma_slip_deg,slip_lever_m,slip_compliance_deg_per_mps2,n_lat_scale,n_up_scale"
     )?;
     for o in outputs {
         let x = &o.state;
@@ -276,6 +295,7 @@ pub fn write_samples_csv(mut w: impl Write, outputs: &[NavOutput]) -> io::Result
             x.slip.lever,
             x.slip.compliance.to_degrees()
         );
+        let _ = write!(line, ",{:.4},{:.4}", o.noise.lat, o.noise.up);
         writeln!(w, "{line}")?;
     }
     w.flush()

@@ -48,6 +48,7 @@ fn codecs_do_not_allocate_per_frame() {
         flags: MotionFlags::NONE,
         gap: false,
         update_rows: 0,
+        noise: Default::default(),
     };
     let counters = Counters::default();
     let mut run = |k: usize| {

@@ -110,6 +110,7 @@ fn matched_filter() -> (ProcessNoise, FilterConfig) {
         },
         mounting: MountingConfig::default(),
         slip: SlipConfig::default(),
+        ..FilterConfig::default()
     };
     (q, cfg)
 }

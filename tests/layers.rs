@@ -35,6 +35,7 @@ fn layer(module: &[String]) -> Layer {
         ["cli", ..] => Layer::Shell,
         ["dataset" | "eval" | "replay" | "report" | "sim", ..] => Layer::Offline,
         ["detector", "score" | "grid" | "train", ..] => Layer::Offline,
+        ["covariance", "train", ..] => Layer::Offline,
         ["daemon" | "config", ..] => Layer::Runtime,
         _ => Layer::Core,
     }

@@ -12,7 +12,7 @@ use rinsw::can::log::{write_all, Iface, LogReader, Policy};
 use rinsw::config::Config;
 use rinsw::daemon::run::{run, Endpoint, Pace};
 use rinsw::output::Status;
-use rinsw::pipeline::{InitMode, InitPose, InputLimits, Pipeline, PipelineConfig};
+use rinsw::pipeline::{InitMode, InitPose, InputLimits};
 use std::path::PathBuf;
 
 fn drive() -> Option<PathBuf> {
@@ -73,23 +73,11 @@ fn run_from_a_log_equals_the_offline_pipeline() {
     let mut asm =
         ImuAssembler::new(&db, &codec, InputLimits::default().range()).expect("assembler");
     let mut reader = LogReader::open(&input, Policy::Strict).expect("log");
-    let (det, thresholds) = cfg
-        .detector
-        .spec()
-        .build(None, cfg.pipeline.thresholds)
-        .expect("detector");
     let init = InitMode::Stop(InitPose::Fixed {
         yaw: 0.0,
         position: nalgebra::Vector3::zeros(),
     });
-    let mut pipeline = Pipeline::new(
-        PipelineConfig {
-            thresholds,
-            ..cfg.pipeline
-        },
-        det,
-        init,
-    );
+    let mut pipeline = cfg.pipeline(init).expect("pipeline");
     let mut offline = Vec::new();
     while let Some(r) = reader.next_record().expect("record") {
         if let Outcome::Sample(s) = asm.push(&r.frame, r.t()) {

@@ -19,11 +19,13 @@ mod replay;
 mod run;
 mod spectra;
 mod train;
+mod train_cov;
 
 use anyhow::{Context, Result};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use rinsw::covariance::{CovModel, Covariances};
 use rinsw::dataset::Sequence;
 use rinsw::detector::amvd::ClassicalConfig;
 use rinsw::detector::lstm::StreamWeights;
@@ -57,6 +59,8 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Train the LSTM motion-profile detector on recorded drives.
     Train(Box<crate::train::TrainArgs>),
+    /// Train the covariance model of y_lat / y_up end to end through the filter.
+    TrainCov(crate::train_cov::TrainCovArgs),
     /// The CAN gateway daemon: IMU frames in, navigation frames out (SocketCAN or candump logs).
     Run(crate::run::RunArgs),
     /// The paper's Table II: the learned detector next to the ideal AMVD, per profile.
@@ -116,6 +120,16 @@ pub struct RunOptions {
     /// IMU); with `--mounting-prior 0` the filter is the paper's.
     #[arg(long)]
     pub no_slip_model: bool,
+    /// Noise of y_lat / y_up: the paper's fixed N, or scaled at every instant by the learned
+    /// covariance model (src/covariance).
+    /// `auto`: learned where the model takes the IMU's rate. Default: `[pipeline.filter]
+    /// covariances`' default, fixed.
+    #[arg(long, value_parser = crate::choice::<Covariances>())]
+    pub covariances: Option<Covariances>,
+    /// Covariance model for `--covariances learned` (default: the shipped
+    /// models/rinsw-cov.safetensors, built into the binary).
+    #[arg(long)]
+    pub cov_model: Option<PathBuf>,
 }
 
 impl RunOptions {
@@ -131,6 +145,8 @@ impl RunOptions {
             mounting: None,
             mounting_prior: None,
             no_slip_model: false,
+            covariances: None,
+            cov_model: None,
         }
     }
 
@@ -144,6 +160,9 @@ impl RunOptions {
         if let Some(s) = self.mounting_prior {
             m.prior_deg = s;
         }
+        if let Some(c) = self.covariances {
+            cfg.filter.covariances = c;
+        }
         if self.no_slip_model {
             let s = &mut cfg.filter.slip;
             (s.lever_m, s.compliance_deg_per_mps2) = (0.0, 0.0);
@@ -152,15 +171,19 @@ impl RunOptions {
         cfg
     }
 
-    pub fn spec(&self) -> DetectorSpec {
+    pub fn spec(&self) -> Result<DetectorSpec> {
         let mut spec = DetectorSpec::new(self.detector);
+        if self.pipeline_config().filter.covariances != Covariances::Fixed {
+            let path = rinsw::covariance::model_path(self.cov_model.as_deref());
+            spec.covariances = Some(CovModel::load(&path)?);
+        }
         if let Some(m) = &self.model {
             spec.model = m.clone();
         }
         spec.thresholds = self.thresholds;
         spec.weights = self.weights;
         spec.amvd = ClassicalConfig::amvd(self.amvd_window, self.amvd_gamma);
-        spec
+        Ok(spec)
     }
 }
 
@@ -230,6 +253,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Replay(a) => replay::replay_cmd(a),
         Command::Eval(a) => eval::eval_cmd(a),
         Command::Train(a) => crate::train::train_cmd(*a),
+        Command::TrainCov(a) => crate::train_cov::train_cov_cmd(a),
         Command::Run(a) => crate::run::run_cmd(a),
         Command::DetectorEval(a) => crate::detector_eval::detector_eval_cmd(a),
         Command::Encode(a) => crate::encode::encode_cmd(a),
@@ -263,7 +287,7 @@ fn run_both(
     cfg: &PipelineConfig,
     quiet: bool,
 ) -> Result<Vec<Run>> {
-    let spec = opts.spec();
+    let spec = opts.spec()?;
     let mut runs = Vec::new();
     for method in [Method::Imu, Method::RinsW] {
         let pb = progress_bar(
@@ -280,8 +304,12 @@ fn run_both(
     Ok(runs)
 }
 
-/// Say so when `--init auto` had to start a drive from the truth after all.
+/// Say so when `--init auto` had to start a drive from the truth after all, and when
+/// `--covariances auto` kept the fixed N.
 fn report_fallback(seq: &Sequence, run: &Run) {
+    if let (Some(why), Method::RinsW) = (&run.noise_note, run.method) {
+        eprintln!("{} {}: {why}", seq.name, run.method.label());
+    }
     if let Some(why) = &run.fell_back {
         eprintln!(
             "{} {}: the drive starts stopped, but {why}; started from the truth instead (--init auto)",
@@ -317,7 +345,10 @@ fn main() {
     let cli = Cli::parse();
     // Streaming inference is a chain of tiny matrix products: one thread is ~6x faster per
     // step than two here. Training keeps rayon's default. Set before candle starts rayon.
-    let training = matches!(cli.command, Command::Train(_) | Command::Loio(_));
+    let training = matches!(
+        cli.command,
+        Command::Train(_) | Command::TrainCov(_) | Command::Loio(_)
+    );
     if !training && std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
@@ -386,7 +417,7 @@ mod tests {
         let parse = |extra: &[&str]| {
             let args = ["rinsw", "replay", "drive"].iter().chain(extra);
             Cli::try_parse_from(args).map(|c| match c.command {
-                Command::Replay(r) => r.run.spec().weights,
+                Command::Replay(r) => r.run.weights,
                 other => panic!("parsed as {other:?}"),
             })
         };

@@ -1,7 +1,9 @@
-//! `rinsw model`: a detector model file's metadata, and new thresholds written into a copy.
+//! `rinsw model`: a detector model file's metadata, and new thresholds written into a copy;
+//! a covariance model file's metadata.
 
 use anyhow::Result;
 use clap::Args;
+use rinsw::covariance::CovModel;
 use rinsw::detector::lstm::Model;
 use std::path::PathBuf;
 
@@ -24,7 +26,14 @@ pub struct ModelArgs {
 /// `rinsw model`: what a detector file holds; with `--thresholds`, the same network with new
 /// decision thresholds (for a vehicle's own trade-off, chosen with `detector-eval --sweep`).
 pub fn model_cmd(a: ModelArgs) -> Result<()> {
-    let mut model = Model::load(&a.model)?;
+    let mut model = match Model::load(&a.model) {
+        Ok(m) => m,
+        // A covariance model (src/covariance) is a model file too: say what it holds.
+        Err(e) => match CovModel::load(&a.model) {
+            Ok(c) if a.thresholds.is_none() => return print_cov_model(&c),
+            _ => return Err(e.into()),
+        },
+    };
     let cfg = &model.net.cfg;
     let th = cfg.thresholds;
     println!("{}", rinsw::detector::lstm::model_source(&a.model));
@@ -77,6 +86,33 @@ pub fn model_cmd(a: ModelArgs) -> Result<()> {
         new.ang,
         new.lat,
         new.up
+    );
+    Ok(())
+}
+
+/// What a covariance model file holds.
+fn print_cov_model(c: &CovModel) -> Result<()> {
+    let cfg = &c.cfg;
+    println!("{} (covariance model of y_lat / y_up)", c.source);
+    println!(
+        "  network: {} inputs, {} hidden units, {} weights",
+        cfg.features.len(),
+        cfg.hidden,
+        c.params().len()
+    );
+    println!("  inputs: {}", cfg.features.join(", "));
+    let [lat, up] = cfg.log10_range;
+    println!(
+        "  factor on N_lat within 10^[{}, {}], on N_up within 10^[{}, {}]",
+        lat[0], lat[1], up[0], up[1]
+    );
+    println!(
+        "  IMU rates accepted: {:.0}–{:.0} Hz",
+        cfg.rates_hz[0], cfg.rates_hz[1]
+    );
+    println!(
+        "  provenance: {}",
+        serde_json::to_string_pretty(&cfg.provenance)?
     );
     Ok(())
 }

@@ -23,13 +23,14 @@ mod tree;
 mod validate;
 
 use crate::can::codec::config::{CodecConfig, NavEncoderConfig};
+use crate::covariance::{self, CovModel, Covariances, LearnedNoise};
 use crate::daemon::realtime::RealtimeConfig;
 use crate::detector::amvd::ClassicalConfig;
 use crate::detector::lstm::StreamWeights;
 use crate::detector::spec::DetectorSpec;
 use crate::detector::DetectorKind;
 use crate::detector::Thresholds;
-use crate::pipeline::PipelineConfig;
+use crate::pipeline::{InitMode, Pipeline, PipelineConfig};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
@@ -121,6 +122,9 @@ pub struct DetectorSection {
     pub kind: DetectorKind,
     /// LSTM model file; unset: the shipped model (`detector::spec::default_model_path`).
     pub model: Option<PathBuf>,
+    /// Covariance model file for `[pipeline.filter] covariances` learned / auto; unset: the
+    /// shipped one (`covariance::DEFAULT_COV_MODEL`).
+    pub covariance_model: Option<PathBuf>,
     /// Overrides the decision thresholds (of the model for `lstm`, of `pipeline.thresholds`
     /// otherwise; the precedence is `detector::spec::thresholds`); unset: no override.
     pub thresholds: Option<Thresholds>,
@@ -136,6 +140,7 @@ impl Default for DetectorSection {
         Self {
             kind: DetectorKind::Lstm,
             model: None,
+            covariance_model: None,
             thresholds: None,
             weights: StreamWeights::F32,
             amvd: AmvdSection::default(),
@@ -154,6 +159,32 @@ impl DetectorSection {
         spec.thresholds = self.thresholds;
         spec.weights = self.weights;
         spec
+    }
+}
+
+impl Config {
+    /// The pipeline the daemon runs, from `init`: the detector of `[detector]` with its
+    /// thresholds, and the covariance model where `[pipeline.filter] covariances` asks for it.
+    /// Offline checks of the daemon build theirs here too, so both run the same thing.
+    pub fn pipeline(&self, init: InitMode) -> anyhow::Result<Pipeline> {
+        let (detector, thresholds) = self.detector.spec().build(None, self.pipeline.thresholds)?;
+        let pcfg = PipelineConfig {
+            thresholds,
+            ..self.pipeline
+        };
+        let mut p = Pipeline::new(pcfg, detector, init);
+        if self.pipeline.filter.covariances != Covariances::Fixed {
+            let path = covariance::model_path(self.detector.covariance_model.as_deref());
+            let m = CovModel::load(&path)?;
+            tracing::info!(
+                model = %m.source,
+                rates_hz = ?m.cfg.rates_hz,
+                mode = %self.pipeline.filter.covariances,
+                "learned covariances of y_lat / y_up (the fixed N while the IMU's rate is outside the model's)"
+            );
+            p = p.with_noise(Box::new(LearnedNoise::new(m)));
+        }
+        Ok(p)
     }
 }
 

@@ -26,7 +26,7 @@ use crate::can::log::{write_record, Iface, LogReader, LogRecord, Policy};
 use crate::can::socket;
 use crate::can::CanFrame;
 use crate::config::Config;
-use crate::pipeline::{InitMode, InitPose, Pipeline};
+use crate::pipeline::{InitMode, InitPose};
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -82,11 +82,6 @@ pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
     log_warnings(&db_out);
     let assembler = ImuAssembler::new(&db_in, &cfg.can, cfg.pipeline.limits.range())?;
     let encoder = NavEncoder::new(&db_out, cfg.can_output)?;
-    let (detector, thresholds) = cfg.detector.spec().build(None, cfg.pipeline.thresholds)?;
-    let pcfg = crate::pipeline::PipelineConfig {
-        thresholds,
-        ..cfg.pipeline
-    };
     let mut reference = None;
     let (init, warm) = match state::load(&cfg.daemon.state_file) {
         Ok(Some(s)) => {
@@ -120,7 +115,7 @@ pub fn build_gateway(cfg: &Config) -> Result<(Gateway, bool)> {
             )
         }
     };
-    let mut pipeline = Pipeline::new(pcfg, detector, init);
+    let mut pipeline = cfg.pipeline(init)?;
     if let Some(r) = reference {
         pipeline = pipeline.with_reference(r);
     }

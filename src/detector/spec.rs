@@ -52,6 +52,9 @@ pub struct DetectorSpec {
     pub thresholds: Option<Thresholds>,
     /// Storage of the `lstm` streaming weights.
     pub weights: StreamWeights,
+    /// The covariance model of y_lat / y_up that goes with the flags ([`crate::covariance`]),
+    /// used as `[pipeline.filter] covariances` says; `None`: the fixed N.
+    pub covariances: Option<crate::covariance::CovModel>,
 }
 
 impl DetectorSpec {
@@ -62,6 +65,7 @@ impl DetectorSpec {
             amvd: ClassicalConfig::amvd(100, 1e-3),
             thresholds: None,
             weights: StreamWeights::F32,
+            covariances: None,
         }
     }
 

@@ -67,6 +67,22 @@ pub struct Iekf {
     /// The IMU's sample interval, s, as the propagations have seen it (a slow average that
     /// a gap does not move); 0 before the first.
     sample_dt: f64,
+    /// Factors on σ_lat² and σ_up² for the next updates ([`Self::set_noise_scale`]).
+    noise_scale: NoiseScale,
+}
+
+/// Factors on the variances of y_lat and y_up, on top of N: what a learned covariance model
+/// ([`crate::covariance`]) says of the instant. 1 / 1 is the paper's fixed N.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseScale {
+    pub lat: f64,
+    pub up: f64,
+}
+
+impl Default for NoiseScale {
+    fn default() -> Self {
+        Self { lat: 1.0, up: 1.0 }
+    }
 }
 
 impl Iekf {
@@ -76,7 +92,43 @@ impl Iekf {
             p,
             cfg,
             sample_dt: 0.0,
+            noise_scale: NoiseScale::default(),
         }
+    }
+
+    /// Scale σ_lat² and σ_up² of the updates from now on (held until set again). A factor
+    /// that is not finite and positive is taken as 1.
+    pub fn set_noise_scale(&mut self, s: NoiseScale) {
+        let ok = |x: f64| if x.is_finite() && x > 0.0 { x } else { 1.0 };
+        self.noise_scale = NoiseScale {
+            lat: ok(s.lat),
+            up: ok(s.up),
+        };
+    }
+
+    /// After propagating across a gap of `dt` s: the inputs there were interpolated, and may
+    /// have been off by a constant σ_ω (rad/s) and σ_a (m/s²) all along. The attitude's
+    /// variance grows by (σ_ω dt)², the velocity's by (σ_a dt)², the position's by
+    /// (σ_a dt²/2)², each axis (world frame, as ξ is).
+    pub fn inflate_gap(&mut self, dt: f64, sigma_gyro: f64, sigma_acc: f64) {
+        if !(dt.is_finite() && dt > 0.0) {
+            return;
+        }
+        let add = |p: &mut Cov, at: usize, var: f64| {
+            if var.is_finite() && var > 0.0 {
+                for i in at..at + 3 {
+                    p[(i, i)] += var;
+                }
+            }
+        };
+        add(&mut self.p, ROT, (sigma_gyro * dt).powi(2));
+        add(&mut self.p, VEL, (sigma_acc * dt).powi(2));
+        add(&mut self.p, POS, (0.5 * sigma_acc * dt * dt).powi(2));
+    }
+
+    /// The factors [`Self::set_noise_scale`] last set.
+    pub fn noise_scale(&self) -> NoiseScale {
+        self.noise_scale
     }
 
     pub fn config(&self) -> &FilterConfig {

@@ -63,7 +63,26 @@ fn table_one_prints_each_drive_and_the_aggregate_it_was_given() {
     let table = format_table(&rows);
     let lines: Vec<&str> = table.lines().collect();
     assert!(lines[0].starts_with("Table I"), "{table}");
-    assert!(lines[0].ends_with("RINS-W detector: oracle"), "{table}");
+    assert!(
+        lines[0].ends_with("RINS-W detector: oracle, covariances: fixed"),
+        "{table}"
+    );
+    // A learned row is said so; a mix says how many.
+    let mut mixed = rows.clone();
+    for r in mixed.iter_mut().filter(|r| r.name == "sim_a") {
+        r.covariances = "learned".into();
+    }
+    let head = |rows: &[TableRow]| format_table(rows).lines().next().map(str::to_string);
+    let first = head(&mixed).unwrap_or_default();
+    assert!(
+        first.ends_with("covariances: learned on 1 of 2, fixed on the others"),
+        "{first}"
+    );
+    for r in mixed.iter_mut() {
+        r.covariances = "learned".into();
+    }
+    let first = head(&mixed).unwrap_or_default();
+    assert!(first.ends_with("covariances: learned"), "{first}");
     assert_eq!(
         lines.len(),
         2 + 2 + 1,

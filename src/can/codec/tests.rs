@@ -551,6 +551,7 @@ fn nav_output(status: Status) -> NavOutput {
         flags: MotionFlags::from_bits(0b1010),
         gap: true,
         update_rows: 3,
+        noise: Default::default(),
     }
 }
 

@@ -25,7 +25,7 @@ use rinsw::config::Config;
 use rinsw::daemon::child::{DaemonChild, Ended};
 use rinsw::nav::imu::ImuSample;
 use rinsw::output::{Counters, NavOutput, Status};
-use rinsw::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig};
+use rinsw::pipeline::{InitMode, InitPose};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -248,19 +248,7 @@ fn offline_from(
 ) -> Offline {
     let mut asm = ImuAssembler::new(db, &cfg.can, cfg.pipeline.limits.range()).expect("assembler");
     let ids: Vec<(u32, bool)> = asm.input_ids().collect();
-    let (det, thresholds) = cfg
-        .detector
-        .spec()
-        .build(None, cfg.pipeline.thresholds)
-        .expect("detector");
-    let mut p = Pipeline::new(
-        PipelineConfig {
-            thresholds,
-            ..cfg.pipeline
-        },
-        det,
-        init,
-    );
+    let mut p = cfg.pipeline(init).expect("pipeline");
     if let Some(r) = reference {
         p = p.with_reference(r);
     }

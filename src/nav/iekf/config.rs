@@ -212,6 +212,8 @@ pub const SLIP_BOUNDS: [f64; 2] = [5.0, 0.017_453_292_519_943_295];
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FilterConfig {
+    /// Noise of y_lat / y_up: fixed, learned or auto ([`crate::covariance`]).
+    pub covariances: crate::covariance::Covariances,
     pub process: ProcessNoise,
     pub measurement: MeasurementNoise,
     pub mounting: MountingConfig,

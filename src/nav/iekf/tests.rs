@@ -533,3 +533,54 @@ fn a_stop_at_walking_pace_is_refused_by_a_filter_sure_of_its_speed() {
     x.chi = Se23::new(x.chi.rot, forward * 1.5, Vector3::zeros());
     assert!(Iekf::new(x, p * 1e-3, cfg).stop_nis() < gate);
 }
+
+#[test]
+fn a_gap_widens_attitude_velocity_and_position_only() {
+    let p0 = random_spd(7);
+    let mut f = Iekf::new(state(), p0, FilterConfig::default());
+    f.inflate_gap(1.5, 0.1, 1.0);
+    let d = f.p - p0;
+    for i in 0..DIM {
+        for j in 0..DIM {
+            let want = match (i, j) {
+                _ if i != j => 0.0,
+                _ if (ROT..ROT + 3).contains(&i) => (0.1f64 * 1.5).powi(2),
+                _ if (VEL..VEL + 3).contains(&i) => 1.5f64.powi(2),
+                _ if (POS..POS + 3).contains(&i) => (0.5f64 * 1.5 * 1.5).powi(2),
+                _ => 0.0,
+            };
+            assert_relative_eq!(d[(i, j)], want, epsilon = 1e-12);
+        }
+    }
+    // Nothing for a non-positive or non-finite interval, or zero σ.
+    let before = f.p;
+    for dt in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        f.inflate_gap(dt, 0.1, 1.0);
+    }
+    f.inflate_gap(2.0, 0.0, 0.0);
+    assert_eq!(f.p, before);
+}
+
+#[test]
+fn the_noise_scale_multiplies_n_lat_and_n_up_and_refuses_nonsense() {
+    let mut f = Iekf::new(state(), random_spd(8), FilterConfig::default());
+    f.set_noise_scale(NoiseScale {
+        lat: f64::NAN,
+        up: -2.0,
+    });
+    assert_eq!(f.noise_scale(), NoiseScale::default());
+    // The update with a factor k on N_lat is the update with σ_lat √k.
+    let z = MotionFlags {
+        lat: true,
+        ..MotionFlags::NONE
+    };
+    let mut scaled = f.clone();
+    scaled.set_noise_scale(NoiseScale { lat: 4.0, up: 1.0 });
+    scaled.update(&input(), z);
+    let mut cfg = FilterConfig::default();
+    cfg.measurement.lat *= 2.0;
+    let mut wide = Iekf::new(f.x, f.p, cfg);
+    wide.update(&input(), z);
+    assert_relative_eq!(scaled.p, wide.p, epsilon = 1e-12);
+    assert_relative_eq!(scaled.x.chi.v, wide.x.chi.v, epsilon = 1e-12);
+}

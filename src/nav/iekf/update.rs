@@ -201,7 +201,7 @@ impl Iekf {
                 h[(m, LEVER)] = -w_z;
                 h[(m, COMPLIANCE)] = -w_z * v_c.x * v_c.x;
                 r[m] = -(v_c.y - w_z * reach);
-                n[m] = mn.lat * mn.lat * lat_up_scale;
+                n[m] = mn.lat * mn.lat * lat_up_scale * self.noise_scale.lat;
                 m += 1;
             }
             if z.up {
@@ -211,7 +211,7 @@ impl Iekf {
                         .copy_from(&h_mount.row(2));
                 }
                 r[m] = -v_c.z;
-                n[m] = mn.up * mn.up * lat_up_scale;
+                n[m] = mn.up * mn.up * lat_up_scale * self.noise_scale.up;
                 m += 1;
             }
         }
