@@ -1,6 +1,7 @@
 //! The pure navigation pipeline: `Pipeline::step(ImuSample) -> NavOutput`.
 //!
-//! Detector, then self-initialisation or Right-IEKF propagation + update, on sample time
+//! Detector (and the learned noise of y_lat / y_up, if any: [`Pipeline::with_noise`]), then
+//! self-initialisation or Right-IEKF propagation + update, on sample time
 //! stamps only: no clock, no I/O, no allocation per step. Offline replay, tests and the live
 //! daemon call this same function and get the same numbers from the same samples.
 //!
@@ -9,7 +10,9 @@
 //! - dt ≤ 0 (time going backwards, duplicates) and non-finite or out-of-range samples are
 //!   rejected and counted; nothing already accepted changes.
 //! - dt > `gap_s` is a gap: counted and flagged on the output, propagated with its real dt and
-//!   the mean of the two samples around it (Q grows with dt, so the uncertainty does too).
+//!   the mean of the two samples around it. Q grows with dt, and the attitude and velocity
+//!   covariance grow by what the interpolated inputs may have missed
+//!   (`gap_gyro_sigma`, `gap_acc_sigma`: [`Iekf::inflate_gap`]).
 //! - dt > `max_gap_s`: the vehicle may have done anything meanwhile; the filter goes back to
 //!   initialising, keeping the last position and heading as the pose to restart from.
 
