@@ -157,7 +157,7 @@ impl Run {
 }
 
 /// The oracle of a drive: its ground-truth labels (paper Sec. V-B) at its IMU samples.
-pub fn oracle(seq: &Sequence) -> Result<OracleDetector, ReplayError> {
+fn oracle(seq: &Sequence) -> Result<OracleDetector, ReplayError> {
     if seq.gt.is_empty() {
         return Err(ReplayError::NoTruthForOracle(seq.name.clone()));
     }
@@ -367,11 +367,7 @@ pub fn run(
         }
     };
     let mut parts = || -> Result<Parts, ReplayError> {
-        let oracle = match detector.kind {
-            DetectorKind::Oracle => Some(oracle(seq)?),
-            _ => None,
-        };
-        let (det, thresholds) = detector.build(oracle, cfg.thresholds)?;
+        let (det, thresholds) = build_detector(seq, detector, cfg)?;
         let noise = model.map(|m| Box::new(LearnedNoise::new(m.clone())) as Box<dyn NoiseModel>);
         Ok(Parts {
             detector: det,
@@ -382,6 +378,20 @@ pub fn run(
     let mut r = run_parts(seq, method, &mut parts, init, cfg, progress)?;
     r.noise_note = noise_note;
     Ok(r)
+}
+
+/// The detector `detector` asks for on `seq` (the oracle from its truth), and the thresholds
+/// the pipeline uses with it.
+pub fn build_detector(
+    seq: &Sequence,
+    detector: &DetectorSpec,
+    cfg: &PipelineConfig,
+) -> Result<(Box<dyn Detector>, Thresholds), ReplayError> {
+    let oracle = match detector.kind {
+        DetectorKind::Oracle => Some(oracle(seq)?),
+        _ => None,
+    };
+    Ok(detector.build(oracle, cfg.thresholds)?)
 }
 
 /// [`run`] with the detector and noise model `parts` builds (once per attempt: a fallback to

@@ -27,6 +27,7 @@
 pub mod train;
 
 use crate::detector::invariant::{InvariantFrontEnd, NAMES};
+use crate::detector::lstm::read_model_file;
 use crate::nav::iekf::NoiseScale;
 use crate::nav::imu::ImuSample;
 use crate::nav::still::RestSignature;
@@ -308,17 +309,14 @@ impl CovModel {
     /// Load a model file; [`DEFAULT_COV_MODEL`] with no such file on disk is the built-in
     /// copy.
     pub fn load(path: &Path) -> Result<Self, CovError> {
-        let p = path.display().to_string();
-        match std::fs::read(path) {
-            Ok(bytes) => Self::from_bytes(&bytes, p),
-            Err(e)
-                if e.kind() == std::io::ErrorKind::NotFound
-                    && path == Path::new(DEFAULT_COV_MODEL) =>
-            {
-                Self::from_bytes(BUILTIN_COV_MODEL, format!("{DEFAULT_COV_MODEL} (built in)"))
-            }
-            Err(reason) => Err(CovError::Io { path: p, reason }),
-        }
+        let (bytes, name) =
+            read_model_file(path, DEFAULT_COV_MODEL, BUILTIN_COV_MODEL).map_err(|reason| {
+                CovError::Io {
+                    path: path.display().to_string(),
+                    reason,
+                }
+            })?;
+        Self::from_bytes(&bytes, name)
     }
 
     /// [`Self::load`] from a file's bytes; `p` names it in errors.

@@ -223,11 +223,7 @@ impl Drive {
         let mut meta = (DetectorKind::None, false, cfg.thresholds);
         let run = {
             let mut parts = || -> Result<Parts, ReplayError> {
-                let oracle = match detector.kind {
-                    DetectorKind::Oracle => Some(replay::oracle(&seq)?),
-                    _ => None,
-                };
-                let (det, thresholds) = detector.build(oracle, cfg.thresholds)?;
+                let (det, thresholds) = replay::build_detector(&seq, detector, cfg)?;
                 meta = (det.kind(), det.waits_for_rest(), thresholds);
                 let rec: Rec = Default::default();
                 let parts = Parts {

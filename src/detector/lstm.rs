@@ -152,6 +152,23 @@ pub fn model_source(path: &Path) -> String {
     }
 }
 
+/// A model file's bytes and the name to give it in messages: the file at `path`, or, for
+/// `default` with no such file on disk, the `builtin` copy the binary carries ("… (built in)").
+/// The detector's and the covariance model's loaders both read through here.
+pub fn read_model_file(
+    path: &Path,
+    default: &str,
+    builtin: &'static [u8],
+) -> std::io::Result<(std::borrow::Cow<'static, [u8]>, String)> {
+    match std::fs::read(path) {
+        Ok(bytes) => Ok((bytes.into(), path.display().to_string())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && path == Path::new(default) => {
+            Ok((builtin.into(), format!("{default} (built in)")))
+        }
+        Err(e) => Err(e),
+    }
+}
+
 /// Errors loading or running a model.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
@@ -360,16 +377,14 @@ impl Model {
     ///
     /// [`DEFAULT_MODEL`] with no such file on disk is the built-in copy ([`BUILTIN_MODEL`]).
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let p = path.display().to_string();
-        match std::fs::read(path) {
-            Ok(bytes) => Self::from_bytes(&bytes, p),
-            Err(e)
-                if e.kind() == std::io::ErrorKind::NotFound && path == Path::new(DEFAULT_MODEL) =>
-            {
-                Self::from_bytes(BUILTIN_MODEL, model_source(path))
-            }
-            Err(reason) => Err(ModelError::Io { path: p, reason }),
-        }
+        let (bytes, name) =
+            read_model_file(path, DEFAULT_MODEL, BUILTIN_MODEL).map_err(|reason| {
+                ModelError::Io {
+                    path: path.display().to_string(),
+                    reason,
+                }
+            })?;
+        Self::from_bytes(&bytes, name)
     }
 
     /// [`Model::load`] from a model file's bytes; `p` names it in errors.

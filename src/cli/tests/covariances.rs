@@ -20,6 +20,15 @@ fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
 
+/// Table I's title line: it says which covariances ran.
+fn title(o: &Output) -> String {
+    text(&o.stdout)
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .to_string()
+}
+
 fn repo() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
 }
@@ -73,21 +82,12 @@ fn learned_covariances_scale_n_on_a_kitti_drive() {
 
     let o = rinsw(repo(), &["eval", drive, "--covariances", "learned"]);
     assert!(o.status.success(), "{}", text(&o.stderr));
-    let table = text(&o.stdout);
-    assert!(
-        table
-            .lines()
-            .next()
-            .is_some_and(|l| l.ends_with("covariances: learned")),
-        "{table}"
-    );
+    assert!(title(&o).ends_with("covariances: learned"), "{}", title(&o));
     let o = rinsw(repo(), &["eval", drive]);
     assert!(
-        text(&o.stdout)
-            .lines()
-            .next()
-            .is_some_and(|l| l.ends_with("covariances: fixed")),
-        "the default is the fixed N"
+        title(&o).ends_with("covariances: fixed"),
+        "the default is the fixed N: {}",
+        title(&o)
     );
 }
 
@@ -113,12 +113,5 @@ fn an_imu_of_another_rate_is_refused_or_run_with_the_fixed_noise() {
         err.contains("makise_2019 RINS-W: fixed covariances"),
         "{err}"
     );
-    assert!(
-        text(&o.stdout)
-            .lines()
-            .next()
-            .is_some_and(|l| l.ends_with("covariances: fixed")),
-        "{}",
-        text(&o.stdout)
-    );
+    assert!(title(&o).ends_with("covariances: fixed"), "{}", title(&o));
 }
