@@ -31,9 +31,9 @@ if [ "${1:-}" = "--inside" ]; then
   rc=0
   "$test_bin" --test-threads=1 --nocapture "$@" || rc=$?
   if [ $# -eq 0 ]; then
-    echo "== rinsw bench-latency (20 s of 100 Hz IMU frames through the daemon on vcan0, then through a bare echo)"
+    echo "== rinsw bench-latency (release build; 20 s of 100 Hz IMU frames through the daemon on vcan0, then through a bare echo)"
     # One line, the JSON: daemon and echo p50 / p99 / max (µs) and their ratios.
-    if json=$("${RINSW_BIN:-$root/target/debug/rinsw}" bench-latency --interface vcan0 --seconds 20 --json); then
+    if json=$("${RINSW_BENCH_BIN:-${RINSW_BIN:-$root/target/debug/rinsw}}" bench-latency --interface vcan0 --seconds 20 --json); then
       echo "bench-latency: $json"
     else
       rc=1
@@ -53,6 +53,18 @@ if [ -z "$RINSW_BIN" ] || [ ! -x "$RINSW_BIN" ]; then
   exit 1
 fi
 export RINSW_BIN
+# bench-latency measures the binary a vehicle runs: the release build (the suite above uses the
+# test profile's, which is faster to build). Only for the whole suite, which is what runs it.
+if [ $# -eq 0 ]; then
+  echo "== building the release binary for bench-latency"
+  RINSW_BENCH_BIN=$(cargo build -j2 --release -p rinsw-cli --bin rinsw --message-format=json \
+    | grep '"executable":"' | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n 1)
+  if [ -z "$RINSW_BENCH_BIN" ] || [ ! -x "$RINSW_BENCH_BIN" ]; then
+    echo "run-tests: could not find the release rinsw binary" >&2
+    exit 1
+  fi
+  export RINSW_BENCH_BIN
+fi
 test_bin=$(cargo test -j2 -p rinsw-cli --test vcan --no-run --message-format=json \
   | grep '"name":"vcan"' | grep '"executable":"' \
   | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n 1)
@@ -100,7 +112,7 @@ args=""
 for a in "$@"; do args="$args $(printf '%q' "$a")"; done
 timeout "${RINSW_VM_TIMEOUT:-1800}" vng --run "$kernel" --user root --disable-kvm --cpus 2 --memory 2G \
   --rwdir "$rw" \
-  --exec "cd $(printf '%q' "$root") && RINSW_EMULATED=1 RINSW_BIN=$(printf '%q' "$RINSW_BIN") RINSW_VCAN_RC=$(printf '%q' "$rw/rc") vcan-scripts/run-tests.sh --inside $(printf '%q' "$test_bin")$args" \
+  --exec "cd $(printf '%q' "$root") && RINSW_EMULATED=1 RINSW_BIN=$(printf '%q' "$RINSW_BIN") RINSW_BENCH_BIN=$(printf '%q' "${RINSW_BENCH_BIN:-$RINSW_BIN}") RINSW_VCAN_RC=$(printf '%q' "$rw/rc") vcan-scripts/run-tests.sh --inside $(printf '%q' "$test_bin")$args" \
   </dev/null 2>&1 | cat || true
 # (Through a pipe: QEMU opens the console as a file on /proc/self/fd/1 and would truncate a
 # log file that our stdout is redirected to, losing everything printed before the VM.)

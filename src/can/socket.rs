@@ -7,8 +7,8 @@
 //! - [`capture`]: collect frames of given IDs with the kernel's receive time stamps, surviving
 //!   an interface that disappears and comes back.
 //!
-//! The daemon's async reader and writer (`daemon::run`) use the conversions, filters and drop
-//! counter from here.
+//! The daemon's socket ends (`daemon::ports`) use the conversions, filters and drop counter from
+//! here.
 //!
 //! Every socket is a CAN FD socket (`CanFdSocket`, `CAN_RAW_FD_FRAMES` on), as candump opens
 //! them: it receives classical and FD frames alike and sends each as what it is. FD frames need
@@ -242,16 +242,20 @@ pub struct Capture {
 /// A bare echo on `ifname`, the floor of any CAN-in → CAN-out path on this interface and
 /// machine: every frame with identifier `trigger` is answered at once, from one blocking socket
 /// in the calling thread, by `burst` frames of identifier `answer` (extended) with its payload,
-/// until `stop`.
+/// until `stop`. The frames of the other identifiers of `reads` are read and not answered (a
+/// gateway reads every frame of its input, not only the one that completes a sample).
 pub fn echo(
     ifname: &str,
     trigger: (u32, bool),
+    reads: &[(u32, bool)],
     answer: u32,
     burst: usize,
     stop: &AtomicBool,
 ) -> io::Result<()> {
     let sock = socketcan::CanFdSocket::open(ifname)?;
-    sock.set_filters(&filters_for(&[trigger]))?;
+    let mut ids = reads.to_vec();
+    ids.push(trigger);
+    sock.set_filters(&filters_for(&ids))?;
     sock.set_read_timeout(Duration::from_millis(50))?;
     while !stop.load(Ordering::Relaxed) {
         let f = match sock.read_frame() {
@@ -267,6 +271,7 @@ pub fn echo(
             Err(e) => return Err(e),
         };
         let Some(reply) = from_socket_frame(&f)
+            .filter(|f| (f.id, f.extended) == trigger)
             .and_then(|f| CanFrame::new(answer, true, &f.payload()[..f.payload().len().min(8)]))
             .and_then(|r| to_socket_frame(&r))
         else {

@@ -119,19 +119,20 @@ pub fn echo_latencies(frames: &[(f64, CanFrame)], trigger: (u32, bool), burst: u
 }
 
 /// A bare echo of each sample's completing frame on `ifname` while `records` are played:
-/// `burst` answers each time.
+/// `burst` answers each time; the frames of `reads` are read too, unanswered.
 fn echo_run(
     sock: &socketcan::CanFdSocket,
     ifname: &str,
     records: &[LogRecord],
-    trigger: (u32, bool),
+    (trigger, reads): ((u32, bool), &[(u32, bool)]),
     burst: usize,
 ) -> Result<(Latency, u64)> {
     let stop = Arc::new(AtomicBool::new(false));
     let echo = {
         let stop = stop.clone();
         let ifname = ifname.to_string();
-        std::thread::spawn(move || socket::echo(&ifname, trigger, ECHO_ID, burst, &stop))
+        let reads = reads.to_vec();
+        std::thread::spawn(move || socket::echo(&ifname, trigger, &reads, ECHO_ID, burst, &stop))
     };
     let echoed = play_and_capture(sock, ifname, vec![trigger, (ECHO_ID, true)], records);
     stop.store(true, Ordering::Relaxed);
@@ -233,11 +234,19 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
     let _ = std::fs::remove_dir_all(&dir);
 
     // The floor on the same interface, the same traffic, the same hour: a bare echo of the
-    // frame that completes each sample, answered by one frame, and by as many frames as a
-    // navigation cycle has (the floor of a gateway with this message plan).
+    // frame that completes each sample, answered by one frame (the floor of any gateway), and
+    // one that reads every input frame, as the daemon must, and answers the completing one
+    // with as many frames as a navigation cycle has (the floor of a gateway with this message
+    // plan: 3 frames in, 11 out).
     let trigger = completing_id(&records).context("no IMU frames to send")?;
-    let (e, drops_1) = echo_run(&sock, ifname, &records, trigger, 1)?;
-    let (ec, drops_c) = echo_run(&sock, ifname, &records, trigger, NAV_FRAMES)?;
+    let mut inputs: Vec<(u32, bool)> = records
+        .iter()
+        .map(|r| (r.frame.id, r.frame.extended))
+        .collect();
+    inputs.sort_unstable();
+    inputs.dedup();
+    let (e, drops_1) = echo_run(&sock, ifname, &records, (trigger, &[]), 1)?;
+    let (ec, drops_c) = echo_run(&sock, ifname, &records, (trigger, &inputs), NAV_FRAMES)?;
     let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
     let (r50, r99) = (ratio(l.p50_us, e.p50_us), ratio(l.p99_us, e.p99_us));
 
@@ -253,7 +262,7 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
             serde_json::json!({"interface": ifname, "detector": a.detector, "emulated": emulated,
                 "frames_sent": played.sent, "capture_drops": cap.drops + drops_1 + drops_c,
                 "latency": l, "echo": e, "ratio_p50": r50, "ratio_p99": r99,
-                "echo_cycle_frames": NAV_FRAMES, "echo_cycle": ec,
+                "echo_cycle_frames": NAV_FRAMES, "echo_cycle_reads": inputs.len(), "echo_cycle": ec,
                 "ratio_cycle_p50": ratio(l.p50_us, ec.p50_us),
                 "ratio_cycle_p99": ratio(l.p99_us, ec.p99_us)})
         );
@@ -264,10 +273,10 @@ pub fn bench_latency_cmd(a: BenchLatencyArgs) -> Result<()> {
              p50 {:.0} us, p99 {:.0} us, max {:.0} us\n  \
              bare echo on the same interface ({} of {} answered): p50 {:.0} us, p99 {:.0} us, max {:.0} us\n  \
              daemon / echo: p50 {:.2}x, p99 {:.2}x\n  \
-             echo answering with a whole cycle ({} frames): p50 {:.0} us, p99 {:.0} us; daemon / it: p50 {:.2}x, p99 {:.2}x",
+             echo reading the {} input IDs and answering with a whole cycle ({} frames): p50 {:.0} us, p99 {:.0} us; daemon / it: p50 {:.2}x, p99 {:.2}x",
             a.detector, l.samples, played.sent, l.matched, cap.drops, l.p50_us, l.p99_us, l.max_us,
             e.matched, e.samples, e.p50_us, e.p99_us, e.max_us, r50, r99,
-            NAV_FRAMES, ec.p50_us, ec.p99_us, ratio(l.p50_us, ec.p50_us), ratio(l.p99_us, ec.p99_us)
+            inputs.len(), NAV_FRAMES, ec.p50_us, ec.p99_us, ratio(l.p50_us, ec.p50_us), ratio(l.p99_us, ec.p99_us)
         );
     }
     if !ended.status.success() {

@@ -1,13 +1,13 @@
 //! Optional real-time settings of the hot path (`[daemon.realtime]`), all off by default:
 //!
-//! - `priority`: SCHED_FIFO at this priority (1–99) for the three threads between a frame in and
-//!   its answer out (reader, pipeline, writer). The state writer and the signal thread keep the
-//!   normal scheduler: the disk and the signals never compete with the hot path. A runaway
+//! - `priority`: SCHED_FIFO at this priority (1–99) for the thread between a frame in and its
+//!   answer out (socket to socket; with a log at one end, its reader and writer threads too).
+//!   The state writer and the signal thread keep the normal scheduler: the disk and the signals never compete with the hot path. A runaway
 //!   SCHED_FIFO thread can starve a small gateway, which is why it is off by default; the
 //!   kernel's RT throttling (95 % of each second) still applies.
 //! - `lock_memory`: `mlockall(MCL_CURRENT | MCL_FUTURE)` at start, so that no page of the daemon is
 //!   ever paged out and faulted back in on the hot path.
-//! - `cpus`: pin those threads to these CPUs (e.g. an isolated core).
+//! - `cpus`: pin the hot path to these CPUs (e.g. an isolated core).
 //!
 //! Each needs a privilege (CAP_SYS_NICE or an `RLIMIT_RTPRIO`; CAP_IPC_LOCK or an infinite
 //! `RLIMIT_MEMLOCK`; affinity needs none), and a system-call filter that lets

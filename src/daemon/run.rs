@@ -1,29 +1,32 @@
 //! `rinsw run`: the real-time shell around the pure [`Gateway`].
 //!
-//! Three threads joined by bounded channels, so a slow stage back-pressures the one before it
-//! and no frame is dropped inside the daemon:
-//! - a reader: SocketCAN (tokio, kernel filters for the input IDs, reopened with backoff when
-//!   the interface is missing or goes down) or a candump log (original timing or as fast as
-//!   possible);
-//! - the pipeline thread (never a tokio worker): [`Gateway::on_frame`], the systemd watchdog
-//!   pings, READY after the first sample, a snapshot of the state every `state_period_s`;
-//! - a writer: SocketCAN or a candump log;
-//! - the state file's writer ([`StateWriter`]), so the pipeline thread never waits on the
-//!   disk (an atomic write has two fsyncs).
+//! **Socket to socket** (the vehicle): one thread reads a frame from a blocking socket, steps
+//! the gateway and writes the answer on the output socket, with no queue and no other thread
+//! between a frame in and its answer out ([`ports`](super::ports)). The kernel's receive queue
+//! of the input socket (1 MiB asked for, what it drops is counted) holds the input while the
+//! pipeline is busy. The same thread pings the systemd watchdog, says READY after the first
+//! sample and offers a snapshot of the state every `state_period_s` to the state file's writer
+//! ([`StateWriter`]), so it never waits on the disk (an atomic write has two fsyncs).
 //!
-//! SIGTERM / SIGINT stop the reader; the pipeline drains what was received, writes the state
-//! file and the final counters, and everything exits cleanly. A log replayed with `--pace fast`
-//! gives the same output frames as the live loop would, and the same trajectory as
-//! `rinsw replay` (a test checks it).
+//! **A candump log at either end** (offline, tests): a reader and a writer thread joined to the
+//! pipeline thread by bounded channels, so a slow stage back-pressures the one before it and no
+//! frame is dropped inside the daemon; a log is read with its original timing or as fast as
+//! possible.
+//!
+//! SIGTERM / SIGINT stop the reading; the pipeline takes what was already received (the
+//! channel, or the kernel's queue), writes the state file and the final counters, and
+//! everything exits cleanly. A log replayed with `--pace fast` gives the same output frames as
+//! the live loop would, and the same trajectory as `rinsw replay` (a test checks it).
 
 use super::gateway::{Gateway, Step};
+pub use super::ports::{InputCounters, OutputCounters};
+use super::ports::{Read, SocketIn, SocketOut};
 use super::state_writer::StateWriter;
 use super::{notify, state};
 use crate::can::codec::assembler::ImuAssembler;
 use crate::can::codec::nav::{NavEncoder, NAV_FRAMES};
 use crate::can::dbc::Database;
 use crate::can::log::{write_record, Iface, LogReader, LogRecord, Policy};
-use crate::can::socket;
 use crate::can::CanFrame;
 use crate::config::Config;
 use crate::pipeline::{InitMode, InitPose};
@@ -150,63 +153,27 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
     let states = StateWriter::spawn(cfg.daemon.state_file.clone())?;
     let stop = Arc::new(AtomicBool::new(false));
     install_signal_handlers(&stop)?;
-    let (in_tx, in_rx) = sync_channel::<In>(QUEUE);
-    let (out_tx, out_rx) = sync_channel::<(f64, [CanFrame; NAV_FRAMES])>(QUEUE);
-
-    let ids = gateway.input_ids();
-    let reader = {
-        let stop = stop.clone();
-        let retry = (cfg.daemon.retry_initial_ms, cfg.daemon.retry_max_ms);
-        let input = input.clone();
-        let realtime = realtime.clone();
-        std::thread::Builder::new()
-            .name("rinsw-reader".into())
-            .spawn(move || {
-                let _ = realtime.apply_and_log("rinsw-reader");
-                match input {
-                    Endpoint::Log(p) => {
-                        read_log(&p, pace, &in_tx, &stop).map(|()| InputCounters::default())
-                    }
-                    Endpoint::Socket(ifname) => read_socket(&ifname, &ids, retry, &in_tx, &stop),
-                }
-            })?
-    };
-    let writer = {
-        let stop = stop.clone();
-        let retry = (cfg.daemon.retry_initial_ms, cfg.daemon.retry_max_ms);
-        let realtime = realtime.clone();
-        std::thread::Builder::new()
-            .name("rinsw-writer".into())
-            .spawn(move || {
-                let _ = realtime.apply_and_log("rinsw-writer");
-                match output {
-                    Endpoint::Log(p) => write_log(&p, out_rx).map(|()| OutputCounters::default()),
-                    Endpoint::Socket(ifname) => write_socket(&ifname, retry, out_rx, &stop),
-                }
-            })?
-    };
-
     let mut summary = Summary {
         warm_start: warm,
         ..Summary::default()
     };
-    // The pipeline runs on this thread, last to take the settings: the threads started
-    // above (state writer, signals) keep the normal scheduler.
-    let saved = realtime.apply_and_log("rinsw-pipeline");
-    pipeline_loop(&mut gateway, cfg, &in_rx, &out_tx, &states);
-    if let Some(s) = saved {
-        s.restore();
-    }
-    // Hang up both ways: a reader blocked on a full queue (the pipeline stopped early) gets an
-    // error instead of waiting forever, and the writer sees the end of its input.
-    drop(in_rx);
-    drop(out_tx);
-    let read = reader
-        .join()
-        .map_err(|_| anyhow::anyhow!("reader thread panicked"))?;
-    let written = writer
-        .join()
-        .map_err(|_| anyhow::anyhow!("writer thread panicked"))?;
+    let retry = (cfg.daemon.retry_initial_ms, cfg.daemon.retry_max_ms);
+    let mut shell = Shell::new(cfg, &states);
+    let ends = match (input, output) {
+        (Endpoint::Socket(i), Endpoint::Socket(o)) => {
+            let mut input = SocketIn::new(&i, &gateway.input_ids(), retry, shell.tick);
+            let mut output = SocketOut::new(&o, retry);
+            // The settings go to this thread alone: the threads started above (state writer,
+            // signals) keep the normal scheduler.
+            let saved = realtime.apply_and_log("rinsw-pipeline");
+            direct_loop(&mut gateway, &mut shell, &mut input, &mut output, &stop);
+            if let Some(s) = saved {
+                s.restore();
+            }
+            Ok((input.finish(), output.counters()))
+        }
+        (input, output) => threaded(&mut gateway, &mut shell, input, output, pace, retry, &stop),
+    };
     let writes = states.finish(snapshot(&gateway));
     summary.state_writes = writes.written;
     summary.state_superseded = writes.superseded;
@@ -224,62 +191,167 @@ pub fn run(cfg: &Config, input: Endpoint, output: Endpoint, pace: Pace) -> Resul
     summary.assembler = *gateway.assembler_counters();
     summary.pipeline = *gateway.pipeline_counters();
     summary.peak_rss_kb = peak_rss_kb();
-    summary.input = read?;
-    summary.output = written?;
+    (summary.input, summary.output) = ends?;
     Ok(summary)
 }
 
-fn pipeline_loop(
+/// Socket to socket on this thread: read, step, write, until a stop request; then what the
+/// kernel already received is taken too.
+fn direct_loop(
     gateway: &mut Gateway,
-    cfg: &Config,
-    rx: &Receiver<In>,
-    tx: &SyncSender<(f64, [CanFrame; NAV_FRAMES])>,
-    states: &StateWriter,
+    shell: &mut Shell,
+    input: &mut SocketIn,
+    output: &mut SocketOut,
+    stop: &AtomicBool,
 ) {
-    let ping = notify::watchdog_ping_period().filter(|_| cfg.daemon.watchdog);
-    let mut last_ping = Instant::now();
-    let mut last_state = Instant::now();
-    let state_period = Duration::from_secs_f64(cfg.daemon.state_period_s.max(0.1));
-    let mut ready = false;
-    let mut running = false;
-    // Sample time of the last "still waiting for a stop" message.
-    let mut last_wait_note: Option<f64> = None;
-    let mut refused_seen = (0, 0);
-    let tick = ping
-        .unwrap_or(Duration::from_millis(500))
-        .min(Duration::from_millis(500));
-    loop {
-        // Ping the watchdog even while the bus is quiet: a stuck pipeline stops pinging, an idle
-        // one does not.
-        if let Some(p) = ping {
-            if last_ping.elapsed() >= p {
-                let _ = notify::watchdog();
-                last_ping = Instant::now();
+    while !stop.load(Ordering::Relaxed) {
+        shell.ping();
+        if let Read::Frame(frame, t) = input.read() {
+            if shell.frame(gateway, &frame, t) {
+                output.send(gateway.frames());
             }
         }
-        let msg = match rx.recv_timeout(tick) {
-            Ok(m) => m,
-            // The reader stops on the signal flag and hangs up: we drain until then.
-            Err(RecvTimeoutError::Timeout) => continue,
-            Err(RecvTimeoutError::Disconnected) => break,
-        };
-        let In::Frame(frame, t_rx) = msg;
-        match gateway.on_frame(&frame, t_rx) {
-            Step::Sample { send } => {
-                if !ready {
-                    let _ = notify::ready();
-                    tracing::info!("first sample processed: READY");
-                    ready = true;
+    }
+    input.drain(|frame, t| {
+        if shell.frame(gateway, &frame, t) {
+            output.send(gateway.frames());
+        }
+    });
+}
+
+/// A log at one end at least: reader and writer threads around this one.
+fn threaded(
+    gateway: &mut Gateway,
+    shell: &mut Shell,
+    input: Endpoint,
+    output: Endpoint,
+    pace: Pace,
+    retry: (u64, u64),
+    stop: &Arc<AtomicBool>,
+) -> Result<(InputCounters, OutputCounters)> {
+    let realtime = shell.cfg.daemon.realtime.clone();
+    let (in_tx, in_rx) = sync_channel::<In>(QUEUE);
+    let (out_tx, out_rx) = sync_channel::<(f64, [CanFrame; NAV_FRAMES])>(QUEUE);
+    let ids = gateway.input_ids();
+    let wait = shell.tick;
+    let reader = {
+        let stop = stop.clone();
+        let realtime = realtime.clone();
+        std::thread::Builder::new()
+            .name("rinsw-reader".into())
+            .spawn(move || {
+                let _ = realtime.apply_and_log("rinsw-reader");
+                match input {
+                    Endpoint::Log(p) => {
+                        read_log(&p, pace, &in_tx, &stop).map(|()| InputCounters::default())
+                    }
+                    Endpoint::Socket(ifname) => Ok(read_socket(
+                        SocketIn::new(&ifname, &ids, retry, wait),
+                        &in_tx,
+                        &stop,
+                    )),
                 }
-                note_initialisation(gateway, &mut running, &mut last_wait_note);
-                note_refused_stop(gateway, &mut refused_seen);
-                if send {
-                    // Stamped with the receive time of the frame that completed the sample.
-                    if tx.send((t_rx, *gateway.frames())).is_err() {
-                        tracing::error!("output stage gone: stopping");
-                        break;
+            })?
+    };
+    let writer = {
+        let realtime = realtime.clone();
+        std::thread::Builder::new()
+            .name("rinsw-writer".into())
+            .spawn(move || {
+                let _ = realtime.apply_and_log("rinsw-writer");
+                match output {
+                    Endpoint::Log(p) => write_log(&p, out_rx).map(|()| OutputCounters::default()),
+                    Endpoint::Socket(ifname) => {
+                        let mut out = SocketOut::new(&ifname, retry);
+                        for (_, frames) in out_rx {
+                            out.send(&frames);
+                        }
+                        Ok(out.counters())
                     }
                 }
+            })?
+    };
+    let saved = realtime.apply_and_log("rinsw-pipeline");
+    pipeline_loop(gateway, shell, &in_rx, &out_tx);
+    if let Some(s) = saved {
+        s.restore();
+    }
+    // Hang up both ways: a reader blocked on a full queue (the pipeline stopped early) gets an
+    // error instead of waiting forever, and the writer sees the end of its input.
+    drop(in_rx);
+    drop(out_tx);
+    let read = reader
+        .join()
+        .map_err(|_| anyhow::anyhow!("reader thread panicked"))?;
+    let written = writer
+        .join()
+        .map_err(|_| anyhow::anyhow!("writer thread panicked"))?;
+    Ok((read?, written?))
+}
+
+/// What the pipeline thread does around the gateway in either shape: READY after the first
+/// sample, the log lines on initialisation and refused stops, the watchdog, state snapshots.
+struct Shell<'a> {
+    cfg: &'a Config,
+    states: &'a StateWriter,
+    ping: Option<Duration>,
+    last_ping: Instant,
+    last_state: Instant,
+    state_period: Duration,
+    /// Longest wait for input before the watchdog is looked at again.
+    tick: Duration,
+    ready: bool,
+    running: bool,
+    /// Sample time of the last "still waiting for a stop" message.
+    last_wait_note: Option<f64>,
+    refused_seen: (u64, u64),
+}
+
+impl<'a> Shell<'a> {
+    fn new(cfg: &'a Config, states: &'a StateWriter) -> Self {
+        let ping = notify::watchdog_ping_period().filter(|_| cfg.daemon.watchdog);
+        Shell {
+            cfg,
+            states,
+            ping,
+            last_ping: Instant::now(),
+            last_state: Instant::now(),
+            state_period: Duration::from_secs_f64(cfg.daemon.state_period_s.max(0.1)),
+            // (The shortest of the ping period and 200 ms: a stop request is seen within it.)
+            tick: ping
+                .unwrap_or(Duration::from_millis(200))
+                .min(Duration::from_millis(200)),
+            ready: false,
+            running: false,
+            last_wait_note: None,
+            refused_seen: (0, 0),
+        }
+    }
+
+    /// Ping the watchdog when it is due, also while the bus is quiet: a stuck pipeline stops
+    /// pinging, an idle one does not.
+    fn ping(&mut self) {
+        if let Some(p) = self.ping {
+            if self.last_ping.elapsed() >= p {
+                let _ = notify::watchdog();
+                self.last_ping = Instant::now();
+            }
+        }
+    }
+
+    /// Hand one received frame to the gateway; true when a navigation cycle is to be sent
+    /// (`gateway.frames()`, for the sample the frame completed).
+    fn frame(&mut self, gateway: &mut Gateway, frame: &CanFrame, t_rx: f64) -> bool {
+        let send = match gateway.on_frame(frame, t_rx) {
+            Step::Sample { send } => {
+                if !self.ready {
+                    let _ = notify::ready();
+                    tracing::info!("first sample processed: READY");
+                    self.ready = true;
+                }
+                note_initialisation(gateway, &mut self.running, &mut self.last_wait_note);
+                note_refused_stop(gateway, &mut self.refused_seen);
+                send
             }
             Step::Refused => {
                 let c = gateway.pipeline_counters();
@@ -289,14 +361,39 @@ fn pipeline_loop(
                     rejected_range = c.rejected_range,
                     "sample refused"
                 );
+                false
             }
-            Step::Nothing => {}
-        }
-        if last_state.elapsed() >= state_period {
+            Step::Nothing => false,
+        };
+        if self.last_state.elapsed() >= self.state_period {
             if let Some(s) = snapshot(gateway) {
-                states.offer(s);
+                self.states.offer(s);
             }
-            last_state = Instant::now();
+            self.last_state = Instant::now();
+        }
+        send
+    }
+}
+
+fn pipeline_loop(
+    gateway: &mut Gateway,
+    shell: &mut Shell,
+    rx: &Receiver<In>,
+    tx: &SyncSender<(f64, [CanFrame; NAV_FRAMES])>,
+) {
+    loop {
+        shell.ping();
+        let msg = match rx.recv_timeout(shell.tick) {
+            Ok(m) => m,
+            // The reader stops on the signal flag and hangs up: we drain until then.
+            Err(RecvTimeoutError::Timeout) => continue,
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        let In::Frame(frame, t_rx) = msg;
+        // Stamped with the receive time of the frame that completed the sample.
+        if shell.frame(gateway, &frame, t_rx) && tx.send((t_rx, *gateway.frames())).is_err() {
+            tracing::error!("output stage gone: stopping");
+            break;
         }
     }
 }
@@ -414,217 +511,20 @@ fn runtime() -> Result<tokio::runtime::Runtime> {
         .build()?)
 }
 
-/// Exponential backoff between `initial` and `max` ms.
-struct Backoff {
-    now: u64,
-    initial: u64,
-    max: u64,
-}
-
-impl Backoff {
-    fn new((initial, max): (u64, u64)) -> Self {
-        Self {
-            now: initial.max(1),
-            initial: initial.max(1),
-            max: max.max(initial.max(1)),
-        }
-    }
-    fn next(&mut self) -> Duration {
-        let d = Duration::from_millis(self.now);
-        self.now = (self.now * 2).min(self.max);
-        d
-    }
-    fn reset(&mut self) {
-        self.now = self.initial;
-    }
-}
-
-/// What the socket reader saw.
-#[derive(Debug, Clone, Copy, Default, Serialize)]
-pub struct InputCounters {
-    /// Times the input interface was opened (1 on a run without trouble).
-    pub opens: u64,
-    /// Times an open interface failed (deleted, went down) and was reopened.
-    pub lost: u64,
-    /// Frames the kernel dropped because the daemon's receive queue was full (SO_MEMINFO):
-    /// 0 means no input frame was missed between the bus and the daemon.
-    pub kernel_drops: u64,
-}
-
-/// What the socket writer did.
-#[derive(Debug, Clone, Copy, Default, Serialize)]
-pub struct OutputCounters {
-    pub opens: u64,
-    /// Output cycles not sent because the output interface could not be opened or written.
-    pub dropped_cycles: u64,
-    pub write_errors: u64,
-}
-
-fn read_socket(
-    ifname: &str,
-    ids: &[(u32, bool)],
-    retry: (u64, u64),
-    tx: &SyncSender<In>,
-    stop: &AtomicBool,
-) -> Result<InputCounters> {
-    use socketcan::SocketOptions;
-    let rt = runtime()?;
-    let mut backoff = Backoff::new(retry);
-    let mut counters = InputCounters::default();
-    rt.block_on(async {
-        while !stop.load(Ordering::Relaxed) {
-            let sock = match socketcan::tokio::CanFdSocket::open(ifname) {
-                Ok(s) => s,
-                Err(e) => {
-                    let wait = backoff.next();
-                    tracing::warn!(interface = ifname, error = %e, retry_in_ms = wait.as_millis() as u64, "cannot open the input interface");
-                    tokio::time::sleep(wait).await;
-                    continue;
-                }
-            };
-            counters.opens += 1;
-            if let Err(e) = sock.set_filters(&socket::filters_for(ids)) {
-                tracing::warn!(error = %e, "kernel filters not set: filtering in the daemon");
-            }
-            let stamped = sock.set_recv_timestamp(true).is_ok();
-            tracing::info!(interface = ifname, "input interface open");
-            backoff.reset();
-            let end = read_frames(&sock, stamped, tx, stop).await;
-            counters.kernel_drops += socket::socket_drops(&sock).unwrap_or(0);
-            match end {
-                ReadEnd::Stop => break,
-                ReadEnd::Lost(e) => {
-                    counters.lost += 1;
-                    tracing::warn!(interface = ifname, error = %e, "input interface lost: reopening");
-                }
-            }
-        }
-        Ok(counters)
-    })
-}
-
-enum ReadEnd {
-    Stop,
-    Lost(std::io::Error),
-}
-
-/// Forward frames with their kernel receive time until a stop or a socket error.
-async fn read_frames(
-    sock: &socketcan::tokio::CanFdSocket,
-    stamped: bool,
-    tx: &SyncSender<In>,
-    stop: &AtomicBool,
-) -> ReadEnd {
-    loop {
-        let read = if stamped {
-            tokio::time::timeout(Duration::from_millis(200), sock.read_frame_with_timestamp())
-                .await
-                .map(|r| r.map(|(f, t)| (f, socket::unix_seconds(t))))
-        } else {
-            tokio::time::timeout(Duration::from_millis(200), sock.read_frame())
-                .await
-                .map(|r| r.map(|f| (f, socket::unix_seconds(std::time::SystemTime::now()))))
-        };
-        if stop.load(Ordering::Relaxed) {
-            return ReadEnd::Stop;
-        }
-        match read {
-            // Quiet for 200 ms: a deleted or downed interface only sets the socket's error
-            // (POLLERR), which does not wake a reader waiting for data, so look for it.
-            Err(_) => {
-                if let Some(e) = pending_error(sock) {
-                    return ReadEnd::Lost(e);
-                }
-            }
-            Ok(Ok((f, t))) => {
-                if let Some(frame) = socket::from_socket_frame(&f) {
-                    if tx.send(In::Frame(frame, t)).is_err() {
-                        return ReadEnd::Stop;
-                    }
-                }
-            }
-            Ok(Err(e)) => return ReadEnd::Lost(e),
-        }
-    }
-}
-
-/// The error the kernel left on the socket (SO_ERROR), taking it.
-fn pending_error(sock: &socketcan::tokio::CanFdSocket) -> Option<std::io::Error> {
-    use socketcan::SocketOptions;
-    match sock.get_socket_option_int(libc::SOL_SOCKET, libc::SO_ERROR) {
-        Ok(0) => None,
-        Ok(code) => Some(std::io::Error::from_raw_os_error(code)),
-        Err(e) => Some(e),
-    }
-}
-
-fn write_socket(
-    ifname: &str,
-    retry: (u64, u64),
-    rx: Receiver<(f64, [CanFrame; NAV_FRAMES])>,
-    stop: &AtomicBool,
-) -> Result<OutputCounters> {
-    // A plain blocking socket: this thread only writes, one cycle at a time.
-    use socketcan::Socket;
-    let mut backoff = Backoff::new(retry);
-    let mut sock: Option<socketcan::CanFdSocket> = None;
-    let mut counters = OutputCounters::default();
-    for (_, frames) in rx {
-        // A write that fails (the interface was deleted or went down) is retried once on a
-        // fresh socket, so an interface that is already back loses no cycle.
-        let mut sent = false;
-        for _attempt in 0..2 {
-            if sock.is_none() {
-                match socketcan::CanFdSocket::open(ifname) {
-                    Ok(s) => {
-                        tracing::info!(interface = ifname, "output interface open");
-                        counters.opens += 1;
-                        backoff.reset();
-                        sock = Some(s);
-                    }
-                    Err(e) => {
-                        if (counters.dropped_cycles + 1).is_power_of_two() {
-                            tracing::warn!(interface = ifname, error = %e, dropped_cycles = counters.dropped_cycles + 1, "cannot open the output interface");
-                        }
-                        break;
-                    }
-                }
-            }
-            let Some(s) = &sock else { break };
-            match write_cycle(s, &frames) {
-                Ok(()) => {
-                    sent = true;
-                    break;
-                }
-                Err(e) => {
-                    tracing::warn!(interface = ifname, error = %e, "output write failed: reopening");
-                    counters.write_errors += 1;
-                    sock = None;
-                }
-            }
-        }
-        if !sent {
-            counters.dropped_cycles += 1;
-            if sock.is_none() && !stop.load(Ordering::Relaxed) {
-                std::thread::sleep(backoff.next().min(Duration::from_millis(50)));
+/// The socket reader thread (socket in, log out): frames into the channel until a stop, then
+/// what the kernel already received.
+fn read_socket(mut input: SocketIn, tx: &SyncSender<In>, stop: &AtomicBool) -> InputCounters {
+    while !stop.load(Ordering::Relaxed) {
+        if let Read::Frame(frame, t) = input.read() {
+            if tx.send(In::Frame(frame, t)).is_err() {
+                return input.finish();
             }
         }
     }
-    Ok(counters)
-}
-
-fn write_cycle(
-    sock: &socketcan::CanFdSocket,
-    frames: &[CanFrame; NAV_FRAMES],
-) -> std::io::Result<()> {
-    use socketcan::Socket;
-    for f in frames {
-        if let Some(sf) = socket::to_socket_frame(f) {
-            sock.write_frame(&sf)
-                .map_err(|e| socket::explain_write_error(e, f))?;
-        }
-    }
-    Ok(())
+    input.drain(|frame, t| {
+        let _ = tx.send(In::Frame(frame, t));
+    });
+    input.finish()
 }
 
 /// Set `stop` on SIGTERM or SIGINT (logged), from a thread of its own.
