@@ -11,8 +11,10 @@ use crate::detector::spec::{BuildError, DetectorSpec};
 use crate::detector::DetectorKind;
 use crate::detector::{Detector, Thresholds};
 use crate::eval::TrajPoint;
-use crate::nav::imu::GRAVITY;
-use crate::nav::init::{given_state, velocity_increments, Alignment, Levelling};
+use crate::nav::imu::{ImuSample, GRAVITY};
+use crate::nav::init::{
+    given_state, uncalibrated, velocity_increments, Alignment, InitConfig, Levelling,
+};
 use crate::nav::still::RestSignature;
 use crate::output::{Counters, NavOutput, Status};
 use crate::pipeline::{InitMode, InitPose, Pipeline, PipelineConfig, Rejection, StopSearch};
@@ -116,6 +118,71 @@ pub struct Run {
     pub learned_noise: bool,
     /// Under `covariances = "auto"`, why the fixed N was used instead.
     pub noise_note: Option<String>,
+    /// A start from the truth: how the calibrated and the uncalibrated bias priors fared over
+    /// the trial, and which went on (`None`: no trial, or the drive ended within it).
+    pub bias_trial: Option<BiasTrialOutcome>,
+}
+
+/// What the bias trial of a given start found ([`crate::nav::init::InitConfig::bias_trial_s`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BiasTrialOutcome {
+    /// Sample time of the decision, s.
+    pub t: f64,
+    /// ln-likelihood of each filter's updates over the trial.
+    pub calibrated: f64,
+    pub uncalibrated: f64,
+    /// The uncalibrated start went on.
+    pub uncalibrated_kept: bool,
+}
+
+/// The uncalibrated start beside the running pipeline until the trial's end.
+struct BiasTrial {
+    challenger: Pipeline,
+    until: f64,
+    margin: f64,
+}
+
+impl BiasTrial {
+    fn new(challenger: Pipeline, t0: f64, cfg: &InitConfig) -> Self {
+        Self {
+            challenger,
+            until: t0 + cfg.bias_trial_s,
+            margin: cfg.bias_trial_margin,
+        }
+    }
+
+    /// Step the challenger on `s` too (after `pipeline` gave `step`). While the trial runs,
+    /// the output is the uncalibrated start's whenever it leads by the margin so far, the
+    /// calibrated one's otherwise: each uses no later sample. At the trial's end, decide,
+    /// swapping the challenger into `pipeline` if it leads.
+    fn step(
+        &mut self,
+        s: &ImuSample,
+        pipeline: &mut Pipeline,
+        step: &mut Result<NavOutput, Rejection>,
+    ) -> Option<BiasTrialOutcome> {
+        // (Its rejections are the pipeline's own: the same samples, the same limits.)
+        let theirs = self.challenger.step(s);
+        let ll = |p: &Pipeline| p.filter().map_or(f64::NEG_INFINITY, |f| f.log_likelihood());
+        let (calibrated, uncalibrated) = (ll(pipeline), ll(&self.challenger));
+        let leads = uncalibrated > calibrated + self.margin;
+        if let (true, Ok(mine), Ok(theirs)) = (leads, step.as_mut(), theirs) {
+            *mine = theirs;
+        }
+        if s.t < self.until {
+            return None;
+        }
+        let kept = leads;
+        if kept {
+            std::mem::swap(pipeline, &mut self.challenger);
+        }
+        Some(BiasTrialOutcome {
+            t: s.t,
+            calibrated,
+            uncalibrated,
+            uncalibrated_kept: kept,
+        })
+    }
 }
 
 impl Run {
@@ -447,25 +514,49 @@ pub fn run_parts(
         }),
         _ => InitMode::Stop(InitPose::Table(init_pose_table(&seq.gt))),
     };
-    let Parts {
-        detector: det,
-        thresholds,
-        noise,
-    } = parts()?;
-    let run_cfg = PipelineConfig {
-        pure_integration: method == Method::Imu,
-        thresholds,
-        ..*cfg
+    // A given start trusts a calibrated IMU's zero biases; an uncalibrated start runs beside
+    // it for the trial (`InitConfig::bias_trial_s`), and the better predictor goes on.
+    let challenger = match &mode {
+        InitMode::Given(g) if cfg.init.bias_trial_s > 0.0 && method == Method::RinsW => {
+            Some(InitMode::Given(Box::new(uncalibrated(g, &cfg.init))))
+        }
+        _ => None,
     };
-    let mut pipeline = Pipeline::new(run_cfg, det, mode);
-    if let Some(n) = noise {
-        pipeline = pipeline.with_noise(n);
-    }
+    let mut build = |mode: InitMode| -> Result<Pipeline, ReplayError> {
+        let Parts {
+            detector: det,
+            thresholds,
+            noise,
+        } = parts()?;
+        let run_cfg = PipelineConfig {
+            pure_integration: method == Method::Imu,
+            thresholds,
+            ..*cfg
+        };
+        let mut pipeline = Pipeline::new(run_cfg, det, mode);
+        if let Some(n) = noise {
+            pipeline = pipeline.with_noise(n);
+        }
+        Ok(pipeline)
+    };
+    let mut pipeline = build(mode)?;
+    let mut trial = match challenger {
+        Some(m) => Some(BiasTrial::new(build(m)?, first.t, &cfg.init)),
+        None => None,
+    };
     let mut outputs = Vec::with_capacity(seq.imu.len());
     let mut rejected = Vec::new();
+    let mut bias_trial = None;
     let n = seq.imu.len();
     for (i, s) in seq.imu.iter().enumerate() {
-        match pipeline.step(s) {
+        let mut step = pipeline.step(s);
+        if let Some(t) = &mut trial {
+            if let Some(outcome) = t.step(s, &mut pipeline, &mut step) {
+                bias_trial = Some(outcome);
+                trial = None;
+            }
+        }
+        match step {
             Ok(o) => outputs.push(o),
             Err(r) => rejected.push((i, r)),
         }
@@ -475,6 +566,7 @@ pub fn run_parts(
     }
     progress(n, n);
     let r = Run {
+        bias_trial,
         method,
         init,
         outputs,

@@ -391,3 +391,21 @@ fn a_log_filter_that_tracing_cannot_read_is_refused() {
     let ok = Config::from_toml_str("[logging]\nfilter = \"rinsw=debug,warn\"\n").expect("valid");
     assert_eq!(ok.logging.filter, "rinsw=debug,warn");
 }
+
+#[test]
+fn bias_trial_settings_out_of_range_are_refused_by_key() {
+    let m = msg("[pipeline.init]\nbias_trial_s = -1.0\n");
+    assert!(m.contains("pipeline.init.bias_trial_s"), "{m}");
+    let m = msg("[pipeline.init]\nbias_trial_margin = inf\n");
+    assert!(m.contains("pipeline.init.bias_trial_margin"), "{m}");
+    let m = msg("[pipeline.init]\nuncalibrated_gyro_bias_sigma = [0.02, nan, 0.002]\n");
+    assert!(
+        m.contains("pipeline.init.uncalibrated_gyro_bias_sigma[1]"),
+        "{m}"
+    );
+    let m = msg("[pipeline.init]\nuncalibrated_gyro_bias_sigma = [0.02, 0.02]\n");
+    assert!(m.contains("uncalibrated_gyro_bias_sigma"), "{m}");
+    // In range: accepted, and 0 turns the trial off.
+    let c = Config::from_toml_str("[pipeline.init]\nbias_trial_s = 0.0\n").expect("accepted");
+    assert_eq!(c.pipeline.init.bias_trial_s, 0.0);
+}

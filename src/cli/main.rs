@@ -120,6 +120,11 @@ pub struct RunOptions {
     /// IMU); with `--mounting-prior 0` the filter is the paper's.
     #[arg(long)]
     pub no_slip_model: bool,
+    /// A truth start trusts a calibrated IMU's zero biases; for this many seconds an
+    /// uncalibrated start runs beside it and goes on if it fits the IMU better
+    /// (`[pipeline.init] bias_trial_s`; 0: no trial; default 20).
+    #[arg(long, value_parser = parse_trial_s)]
+    pub bias_trial: Option<f64>,
     /// Noise of y_lat / y_up: the paper's fixed N, or scaled at every instant by the learned
     /// covariance model (src/covariance).
     /// `auto`: learned where the model takes the IMU's rate. Default: `[pipeline.filter]
@@ -145,6 +150,7 @@ impl RunOptions {
             mounting: None,
             mounting_prior: None,
             no_slip_model: false,
+            bias_trial: None,
             covariances: None,
             cov_model: None,
         }
@@ -162,6 +168,9 @@ impl RunOptions {
         }
         if let Some(c) = self.covariances {
             cfg.filter.covariances = c;
+        }
+        if let Some(s) = self.bias_trial {
+            cfg.init.bias_trial_s = s;
         }
         if self.no_slip_model {
             let s = &mut cfg.filter.slip;
@@ -207,6 +216,13 @@ pub fn parse_rpy_deg(s: &str) -> Result<[f64; 3], String> {
 }
 
 /// A prior σ in degrees: 0 (held) up to 30.
+fn parse_trial_s(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("expected seconds, 0 or more, got '{s}'")),
+    }
+}
+
 fn parse_prior_deg(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if (0.0..=30.0).contains(&v) => Ok(v),
@@ -304,11 +320,21 @@ fn run_both(
     Ok(runs)
 }
 
-/// Say so when `--init auto` had to start a drive from the truth after all, and when
-/// `--covariances auto` kept the fixed N.
+/// Say so when `--init auto` had to start a drive from the truth after all, when a truth start
+/// went on with the uncalibrated bias priors, and when `--covariances auto` kept the fixed N.
 fn report_fallback(seq: &Sequence, run: &Run) {
     if let (Some(why), Method::RinsW) = (&run.noise_note, run.method) {
         eprintln!("{} {}: {why}", seq.name, run.method.label());
+    }
+    if let Some(b) = run.bias_trial.filter(|b| b.uncalibrated_kept) {
+        eprintln!(
+            "{} {}: from the truth, the IMU's biases did not look calibrated: an uncalibrated start fitted the first {:.0} s better (ln-likelihood {:.1} against {:.1}) and went on",
+            seq.name,
+            run.method.label(),
+            b.t - run.outputs.first().map_or(b.t, |o| o.t),
+            b.uncalibrated,
+            b.calibrated
+        );
     }
     if let Some(why) = &run.fell_back {
         eprintln!(

@@ -82,6 +82,8 @@ pub fn replay_cmd(a: ReplayArgs) -> Result<()> {
             "sequences": rows,
             "mounting_rpy_deg": mounting.map(|m| m.0),
             "mounting_sigma_deg": mounting.map(|m| m.1),
+            // A truth start: the calibrated and uncalibrated bias priors' trial.
+            "bias_trial": runs.last().and_then(|r| r.bias_trial),
         }))?,
     )
     .with_context(|| format!("writing {}", metrics_path.display()))?;

@@ -171,8 +171,30 @@ pub(super) fn check(c: &Config) -> Vec<(String, String)> {
         ("sigma_acc_bias", i.sigma_acc_bias),
         ("sigma_gyro_bias_unknown", i.sigma_gyro_bias_unknown),
         ("sigma_vel_given", i.sigma_vel_given),
+        ("uncalibrated_acc_bias_sigma", i.uncalibrated_acc_bias_sigma),
     ] {
         v.non_negative(&format!("pipeline.init.{k}"), x);
+    }
+    for (axis, x) in i.uncalibrated_gyro_bias_sigma.into_iter().enumerate() {
+        v.non_negative(
+            &format!("pipeline.init.uncalibrated_gyro_bias_sigma[{axis}]"),
+            x,
+        );
+    }
+    for (k, x, what) in [
+        ("bias_trial_s", i.bias_trial_s, "seconds (0: no trial)"),
+        (
+            "bias_trial_margin",
+            i.bias_trial_margin,
+            "a ln-likelihood margin",
+        ),
+    ] {
+        if !(x.is_finite() && x >= 0.0) {
+            v.bad(
+                &format!("pipeline.init.{k}"),
+                format!("must be finite and ≥ 0, {what}; got {x}"),
+            );
+        }
     }
     v.thresholds("pipeline.thresholds", &p.thresholds);
     let l = &p.limits;

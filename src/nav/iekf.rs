@@ -69,6 +69,9 @@ pub struct Iekf {
     sample_dt: f64,
     /// Factors on σ_lat² and σ_up² for the next updates ([`Self::set_noise_scale`]).
     noise_scale: NoiseScale,
+    /// Σ ln p(r) of every update's innovation r ~ N(0, S) since the start
+    /// ([`Self::log_likelihood`]).
+    log_likelihood: f64,
 }
 
 /// Factors on the variances of y_lat and y_up, on top of N: what a learned covariance model
@@ -93,6 +96,7 @@ impl Iekf {
             cfg,
             sample_dt: 0.0,
             noise_scale: NoiseScale::default(),
+            log_likelihood: 0.0,
         }
     }
 
@@ -129,6 +133,14 @@ impl Iekf {
     /// The factors [`Self::set_noise_scale`] last set.
     pub fn noise_scale(&self) -> NoiseScale {
         self.noise_scale
+    }
+
+    /// How well this filter has predicted its measurements: the sum over all its updates of
+    /// ln N(r; 0, S), r the innovation and S = H P Hᵀ + N its predicted covariance. Two filters
+    /// started differently on the same samples compare by it (the larger, the better the
+    /// data fit the start it was given: a likelihood ratio).
+    pub fn log_likelihood(&self) -> f64 {
+        self.log_likelihood
     }
 
     pub fn config(&self) -> &FilterConfig {

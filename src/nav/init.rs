@@ -53,11 +53,30 @@ pub struct InitConfig {
     /// Initial 1-σ of the gyro bias when starting from a given state without a stop, rad/s.
     /// The AI-IMU protocol (ground-truth start, biases zero) trusts the zero bias of a
     /// calibrated IMU: 1e-4 rad/s. On KITTI, 5e-3 lets the lat/up updates turn heading into
-    /// bias and t_rel grows from 1.8 % to 16 %; 1e-3 gives 2.0 %. Raise it for an IMU whose
-    /// turn-on bias is not calibrated, or better, start on a stop.
+    /// bias and t_rel grows from 1.8 % to 16 %; 1e-3 gives 2.0 %. An IMU whose turn-on bias is
+    /// not calibrated is what `bias_trial_s` is for; better still, start on a stop.
     pub sigma_gyro_bias_unknown: f64,
     /// Initial 1-σ of velocity when starting from a given (moving) state, m/s.
     pub sigma_vel_given: f64,
+    /// A start from a given state trusts the zero biases of a calibrated IMU
+    /// (`sigma_gyro_bias_unknown`), which an uncalibrated MEMS IMU does not have (the Xsens DOT
+    /// of the WID car: 0.015 rad/s on two axes; on KITTI drives given that bias, t_rel goes
+    /// from 3 % to 114 %). So a second filter starts beside the first with the uncalibrated
+    /// priors below, both run on the same samples for this long, s, and the one whose updates
+    /// predicted their innovations better (ln-likelihood, [`crate::nav::iekf::Iekf::log_likelihood`])
+    /// by more than `bias_trial_margin` goes on. 0: no trial. Offline only: the daemon starts
+    /// on a stop (biases measured there) or from its state file.
+    pub bias_trial_s: f64,
+    /// How much better, in ln-likelihood, the uncalibrated start must have fared to be kept
+    /// (the calibrated one is kept otherwise).
+    pub bias_trial_margin: f64,
+    /// Initial 1-σ of the gyro bias of the uncalibrated start, rad/s, per axis. Roll and pitch
+    /// rates wide (the gravity direction soon tells their biases); the heading rate's narrower,
+    /// as only the zero-lateral-velocity updates see it, and a wide one lets them turn heading
+    /// into bias.
+    pub uncalibrated_gyro_bias_sigma: [f64; 3],
+    /// Initial 1-σ of the accelerometer bias of the uncalibrated start, m/s².
+    pub uncalibrated_acc_bias_sigma: f64,
     /// The learned detector's stop calls (z^VEL, z^ANG) act only once the static test has
     /// seen this IMU at rest in the session (or the state file carried its at-rest
     /// reference). Until then its inputs have nothing of this IMU to be relative to, and on
@@ -81,6 +100,10 @@ impl Default for InitConfig {
             sigma_acc_bias: 0.05,
             sigma_gyro_bias_unknown: 1e-4,
             sigma_vel_given: 0.1,
+            bias_trial_s: 20.0,
+            bias_trial_margin: 10.0,
+            uncalibrated_gyro_bias_sigma: [0.02, 0.02, 0.002],
+            uncalibrated_acc_bias_sigma: 0.1,
             detector_waits_for_rest: true,
         }
     }
@@ -389,6 +412,25 @@ pub fn set_slip_prior(p: &mut Cov, filter: &FilterConfig) {
     for (i, v) in filter.slip.prior_variances().into_iter().enumerate() {
         p[(LEVER + i, LEVER + i)] = v;
     }
+}
+
+/// The uncalibrated start beside a given state `(x, cov)` of [`given_state`]: the same state
+/// with the gyro and accelerometer bias priors widened to `cfg`'s uncalibrated ones. (The
+/// bias rows of a given start are uncorrelated with the rest, the levelling included, so the
+/// diagonal is all there is to change.)
+pub fn uncalibrated(given: &(NavState, Cov), cfg: &InitConfig) -> (NavState, Cov) {
+    let (x, mut cov) = *given;
+    set_diag(
+        &mut cov,
+        BG,
+        cfg.uncalibrated_gyro_bias_sigma.map(|s| s * s),
+    );
+    set_diag(
+        &mut cov,
+        BA,
+        [cfg.uncalibrated_acc_bias_sigma * cfg.uncalibrated_acc_bias_sigma; 3],
+    );
+    (x, cov)
 }
 
 fn set_diag(p: &mut Cov, at: usize, d: [f64; 3]) {

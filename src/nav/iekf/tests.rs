@@ -584,3 +584,43 @@ fn the_noise_scale_multiplies_n_lat_and_n_up_and_refuses_nonsense() {
     assert_relative_eq!(scaled.p, wide.p, epsilon = 1e-12);
     assert_relative_eq!(scaled.x.chi.v, wide.x.chi.v, epsilon = 1e-12);
 }
+
+#[test]
+fn the_log_likelihood_is_each_updates_gaussian_density_of_its_innovation() {
+    let mut f = Iekf::new(state(), random_spd(11), FilterConfig::default());
+    assert_eq!(f.log_likelihood(), 0.0);
+    let z = MotionFlags {
+        lat: true,
+        up: true,
+        ..MotionFlags::NONE
+    };
+    let mut total = 0.0;
+    for _ in 0..2 {
+        // The density from the dense H, P and N the update is about to use, by inverse and
+        // determinant (not the update's Cholesky factor).
+        let mut h = SMatrix::<f64, 9, DIM>::zeros();
+        let mut r = SVector::<f64, 9>::zeros();
+        let mut n = SVector::<f64, 9>::zeros();
+        assert_eq!(f.stack_measurements(&input(), z, &mut h, &mut r, &mut n), 2);
+        let h2 = h.fixed_rows::<2>(0).into_owned();
+        let r2 = r.fixed_rows::<2>(0).into_owned();
+        let s =
+            h2 * f.p * h2.transpose() + SMatrix::<f64, 2, 2>::from_diagonal(&n.fixed_rows::<2>(0));
+        let nis = (r2.transpose() * s.try_inverse().expect("S invertible") * r2)[0];
+        total -= 0.5 * (nis + s.determinant().ln() + 2.0 * (2.0 * std::f64::consts::PI).ln());
+        f.update(&input(), z);
+        assert_relative_eq!(
+            f.log_likelihood(),
+            total,
+            epsilon = 1e-9,
+            max_relative = 1e-12
+        );
+    }
+    // An innovation far outside S is far less likely than one inside it.
+    let mut surprised = Iekf::new(state(), random_spd(11), FilterConfig::default());
+    surprised.x.chi.v = surprised.x.chi.rot * Vector3::new(8.0, 40.0, 0.4);
+    surprised.update(&input(), z);
+    let mut calm = Iekf::new(state(), random_spd(11), FilterConfig::default());
+    calm.update(&input(), z);
+    assert!(surprised.log_likelihood() < calm.log_likelihood() - 10.0);
+}

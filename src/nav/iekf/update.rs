@@ -267,6 +267,12 @@ impl Iekf {
         };
         let k = chol.solve(&pht.transpose()).transpose(); // 20×M, K = P Hᵀ S⁻¹
         let e = k * r;
+        // ln N(r; 0, S) = −½ (rᵀ S⁻¹ r + ln det S + M ln 2π), with S = L Lᵀ.
+        let l = chol.l_dirty();
+        let whitened = l.solve_lower_triangular(&r).unwrap_or_else(SVector::zeros);
+        let ln_det: f64 = (0..M).map(|i| 2.0 * l[(i, i)].ln()).sum();
+        self.log_likelihood -=
+            0.5 * (whitened.norm_squared() + ln_det + M as f64 * (2.0 * std::f64::consts::PI).ln());
 
         // Joseph form P⁺ = (I − KH) P (I − KH)ᵀ + K N Kᵀ, expanded with U = P Hᵀ and
         // S = H P Hᵀ + N to two rank-M products: P⁺ = P − K Uᵀ − (U − K S) Kᵀ. With the exact
