@@ -119,14 +119,14 @@ pub struct Run {
     /// Under `covariances = "auto"`, why the fixed N was used instead.
     pub noise_note: Option<String>,
     /// A start from the truth: how the calibrated and the uncalibrated bias priors fared over
-    /// the trial, and which went on (`None`: no trial, or the drive ended within it).
+    /// the trial (or the whole drive, when shorter), and which went on (`None`: no trial).
     pub bias_trial: Option<BiasTrialOutcome>,
 }
 
 /// What the bias trial of a given start found ([`crate::nav::init::InitConfig::bias_trial_s`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct BiasTrialOutcome {
-    /// Sample time of the decision, s.
+    /// Sample time of the decision, s (the trial's end, or the drive's when it is shorter).
     pub t: f64,
     /// ln-likelihood of each filter's updates over the trial.
     pub calibrated: f64,
@@ -140,6 +140,8 @@ struct BiasTrial {
     challenger: Pipeline,
     until: f64,
     margin: f64,
+    /// Time of the last sample both have seen (NaN before the first).
+    last_t: f64,
 }
 
 impl BiasTrial {
@@ -148,6 +150,7 @@ impl BiasTrial {
             challenger,
             until: t0 + cfg.bias_trial_s,
             margin: cfg.bias_trial_margin,
+            last_t: f64::NAN,
         }
     }
 
@@ -163,25 +166,42 @@ impl BiasTrial {
     ) -> Option<BiasTrialOutcome> {
         // (Its rejections are the pipeline's own: the same samples, the same limits.)
         let theirs = self.challenger.step(s);
-        let ll = |p: &Pipeline| p.filter().map_or(f64::NEG_INFINITY, |f| f.log_likelihood());
-        let (calibrated, uncalibrated) = (ll(pipeline), ll(&self.challenger));
-        let leads = uncalibrated > calibrated + self.margin;
+        self.last_t = s.t;
+        let leads = self.leads(pipeline);
         if let (true, Ok(mine), Ok(theirs)) = (leads, step.as_mut(), theirs) {
             *mine = theirs;
         }
-        if s.t < self.until {
-            return None;
-        }
-        let kept = leads;
+        (s.t >= self.until).then(|| self.decide(pipeline))
+    }
+
+    /// The decision at the end of a drive shorter than the trial.
+    fn finish(mut self, pipeline: &mut Pipeline) -> Option<BiasTrialOutcome> {
+        self.last_t.is_finite().then(|| self.decide(pipeline))
+    }
+
+    fn log_likelihoods(&self, pipeline: &Pipeline) -> (f64, f64) {
+        let ll = |p: &Pipeline| p.filter().map_or(f64::NEG_INFINITY, |f| f.log_likelihood());
+        (ll(pipeline), ll(&self.challenger))
+    }
+
+    fn leads(&self, pipeline: &Pipeline) -> bool {
+        let (calibrated, uncalibrated) = self.log_likelihoods(pipeline);
+        uncalibrated > calibrated + self.margin
+    }
+
+    /// Keep the leader (swapped into `pipeline` if it is the uncalibrated start).
+    fn decide(&mut self, pipeline: &mut Pipeline) -> BiasTrialOutcome {
+        let (calibrated, uncalibrated) = self.log_likelihoods(pipeline);
+        let kept = self.leads(pipeline);
         if kept {
             std::mem::swap(pipeline, &mut self.challenger);
         }
-        Some(BiasTrialOutcome {
-            t: s.t,
+        BiasTrialOutcome {
+            t: self.last_t,
             calibrated,
             uncalibrated,
             uncalibrated_kept: kept,
-        })
+        }
     }
 }
 
@@ -563,6 +583,10 @@ pub fn run_parts(
         if i % 4096 == 0 {
             progress(i, n);
         }
+    }
+    if let Some(t) = trial {
+        // The drive ended within the trial: decided on all of it.
+        bias_trial = t.finish(&mut pipeline);
     }
     progress(n, n);
     let r = Run {

@@ -122,7 +122,7 @@ pub struct RunOptions {
     pub no_slip_model: bool,
     /// A truth start trusts a calibrated IMU's zero biases; for this many seconds an
     /// uncalibrated start runs beside it and goes on if it fits the IMU better
-    /// (`[pipeline.init] bias_trial_s`; 0: no trial; default 20).
+    /// (`[pipeline.init] bias_trial_s`; 0: no trial; default 60).
     #[arg(long, value_parser = parse_trial_s)]
     pub bias_trial: Option<f64>,
     /// Noise of y_lat / y_up: the paper's fixed N, or scaled at every instant by the learned

@@ -62,10 +62,12 @@ pub struct InitConfig {
     /// (`sigma_gyro_bias_unknown`), which an uncalibrated MEMS IMU does not have (the Xsens DOT
     /// of the WID car: 0.015 rad/s on two axes; on KITTI drives given that bias, t_rel goes
     /// from 3 % to 114 %). So a second filter starts beside the first with the uncalibrated
-    /// priors below, both run on the same samples for this long, s, and the one whose updates
-    /// predicted their innovations better (ln-likelihood, [`crate::nav::iekf::Iekf::log_likelihood`])
-    /// by more than `bias_trial_margin` goes on. 0: no trial. Offline only: the daemon starts
-    /// on a stop (biases measured there) or from its state file.
+    /// priors below, both run on the same samples for this long, s (the whole drive, if
+    /// shorter), and the uncalibrated one goes on if its updates predicted their innovations
+    /// better (ln-likelihood, [`crate::nav::iekf::Iekf::log_likelihood`]) by more than
+    /// `bias_trial_margin`. Meanwhile the output is whichever leads by the margin so far. 0: no
+    /// trial. Offline only: the daemon starts on a stop (biases measured there) or from its
+    /// state file.
     pub bias_trial_s: f64,
     /// How much better, in ln-likelihood, the uncalibrated start must have fared to be kept
     /// (the calibrated one is kept otherwise).
@@ -100,7 +102,7 @@ impl Default for InitConfig {
             sigma_acc_bias: 0.05,
             sigma_gyro_bias_unknown: 1e-4,
             sigma_vel_given: 0.1,
-            bias_trial_s: 20.0,
+            bias_trial_s: 60.0,
             bias_trial_margin: 10.0,
             uncalibrated_gyro_bias_sigma: [0.02, 0.02, 0.002],
             uncalibrated_acc_bias_sigma: 0.1,
