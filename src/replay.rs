@@ -167,7 +167,7 @@ impl BiasTrial {
         // (Its rejections are the pipeline's own: the same samples, the same limits.)
         let theirs = self.challenger.step(s);
         self.last_t = s.t;
-        let leads = self.leads(pipeline);
+        let (_, _, leads) = self.standing(pipeline);
         if let (true, Ok(mine), Ok(theirs)) = (leads, step.as_mut(), theirs) {
             *mine = theirs;
         }
@@ -179,20 +179,21 @@ impl BiasTrial {
         self.last_t.is_finite().then(|| self.decide(pipeline))
     }
 
-    fn log_likelihoods(&self, pipeline: &Pipeline) -> (f64, f64) {
+    /// ln-likelihoods (calibrated, uncalibrated), and whether the uncalibrated start leads by
+    /// the margin.
+    fn standing(&self, pipeline: &Pipeline) -> (f64, f64, bool) {
         let ll = |p: &Pipeline| p.filter().map_or(f64::NEG_INFINITY, |f| f.log_likelihood());
-        (ll(pipeline), ll(&self.challenger))
-    }
-
-    fn leads(&self, pipeline: &Pipeline) -> bool {
-        let (calibrated, uncalibrated) = self.log_likelihoods(pipeline);
-        uncalibrated > calibrated + self.margin
+        let (calibrated, uncalibrated) = (ll(pipeline), ll(&self.challenger));
+        (
+            calibrated,
+            uncalibrated,
+            uncalibrated > calibrated + self.margin,
+        )
     }
 
     /// Keep the leader (swapped into `pipeline` if it is the uncalibrated start).
     fn decide(&mut self, pipeline: &mut Pipeline) -> BiasTrialOutcome {
-        let (calibrated, uncalibrated) = self.log_likelihoods(pipeline);
-        let kept = self.leads(pipeline);
+        let (calibrated, uncalibrated, kept) = self.standing(pipeline);
         if kept {
             std::mem::swap(pipeline, &mut self.challenger);
         }

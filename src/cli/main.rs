@@ -215,7 +215,7 @@ pub fn parse_rpy_deg(s: &str) -> Result<[f64; 3], String> {
     }
 }
 
-/// A prior σ in degrees: 0 (held) up to 30.
+/// A trial's length in seconds: 0 (none) or more.
 fn parse_trial_s(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
@@ -223,6 +223,7 @@ fn parse_trial_s(s: &str) -> Result<f64, String> {
     }
 }
 
+/// A prior σ in degrees: 0 (held) up to 30.
 fn parse_prior_deg(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if (0.0..=30.0).contains(&v) => Ok(v),
