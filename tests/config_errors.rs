@@ -409,3 +409,20 @@ fn bias_trial_settings_out_of_range_are_refused_by_key() {
     let c = Config::from_toml_str("[pipeline.init]\nbias_trial_s = 0.0\n").expect("accepted");
     assert_eq!(c.pipeline.init.bias_trial_s, 0.0);
 }
+
+#[test]
+fn pitch_model_settings_out_of_range_are_refused_by_key() {
+    let m = msg("[pipeline.filter.pitch]\ncompliance_deg_per_mps2 = -30.0\n");
+    assert!(
+        m.contains("pipeline.filter.pitch.compliance_deg_per_mps2"),
+        "{m}"
+    );
+    let m = msg("[pipeline.filter.pitch]\ntime_constant_s = nan\n");
+    assert!(m.contains("pipeline.filter.pitch.time_constant_s"), "{m}");
+    let m = msg("[pipeline.filter.pitch]\ntime_constant_s = -0.1\n");
+    assert!(m.contains("pipeline.filter.pitch.time_constant_s"), "{m}");
+    // 0 is the paper's y_up, and accepted.
+    let c = Config::from_toml_str("[pipeline.filter.pitch]\ncompliance_deg_per_mps2 = 0.0\n")
+        .expect("accepted");
+    assert_eq!(c.pipeline.filter.pitch.compliance_deg_per_mps2, 0.0);
+}

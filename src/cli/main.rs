@@ -117,9 +117,14 @@ pub struct RunOptions {
     #[arg(long, value_parser = parse_prior_deg)]
     pub mounting_prior: Option<f64>,
     /// Hold the slip model of y_lat at d = k = 0 (the paper's zero lateral velocity at the
-    /// IMU); with `--mounting-prior 0` the filter is the paper's.
+    /// IMU); with `--mounting-prior 0 --pitch-compliance 0` the filter is the paper's.
     #[arg(long)]
     pub no_slip_model: bool,
+    /// y_up's pitch model: the body's pitch against its velocity, degrees per m/s² of forward
+    /// specific force (squat and dive; `[pipeline.filter.pitch] compliance_deg_per_mps2`,
+    /// default −0.3). 0: the paper's zero vertical velocity.
+    #[arg(long, value_parser = parse_pitch_compliance, allow_hyphen_values = true)]
+    pub pitch_compliance: Option<f64>,
     /// A truth start trusts a calibrated IMU's zero biases; for this many seconds an
     /// uncalibrated start runs beside it and goes on if it fits the IMU better
     /// (`[pipeline.init] bias_trial_s`; 0: no trial; default 60).
@@ -150,6 +155,7 @@ impl RunOptions {
             mounting: None,
             mounting_prior: None,
             no_slip_model: false,
+            pitch_compliance: None,
             bias_trial: None,
             covariances: None,
             cov_model: None,
@@ -171,6 +177,9 @@ impl RunOptions {
         }
         if let Some(s) = self.bias_trial {
             cfg.init.bias_trial_s = s;
+        }
+        if let Some(q) = self.pitch_compliance {
+            cfg.filter.pitch.compliance_deg_per_mps2 = q;
         }
         if self.no_slip_model {
             let s = &mut cfg.filter.slip;
@@ -228,6 +237,15 @@ fn parse_prior_deg(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if (0.0..=30.0).contains(&v) => Ok(v),
         _ => Err(format!("expected a σ in degrees from 0 to 30, got '{s}'")),
+    }
+}
+
+fn parse_pitch_compliance(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if (-2.0..=2.0).contains(&v) => Ok(v),
+        _ => Err(format!(
+            "expected degrees per m/s² from -2 to 2 (a car's is -0.1 … -0.4), got '{s}'"
+        )),
     }
 }
 

@@ -251,6 +251,26 @@ pub(super) fn check(c: &Config) -> Vec<(String, String)> {
         }
     }
 
+    let pitch = &c.pipeline.filter.pitch;
+    if !(pitch.compliance_deg_per_mps2.is_finite() && pitch.compliance_deg_per_mps2.abs() <= 2.0) {
+        v.bad(
+            "pipeline.filter.pitch.compliance_deg_per_mps2",
+            format!(
+                "must be a pitch gradient within ±2 degrees per m/s² (a car's is −0.1 … −0.4), got {}",
+                pitch.compliance_deg_per_mps2
+            ),
+        );
+    }
+    if !(pitch.time_constant_s.is_finite() && (0.0..=10.0).contains(&pitch.time_constant_s)) {
+        v.bad(
+            "pipeline.filter.pitch.time_constant_s",
+            format!(
+                "must be a time constant of 0 … 10 s, got {}",
+                pitch.time_constant_s
+            ),
+        );
+    }
+
     if c.logging.filter.trim().is_empty() {
         v.bad(
             "logging.filter",

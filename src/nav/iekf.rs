@@ -38,6 +38,9 @@
 //! - y_lat holds where the vehicle's lateral velocity is zero, the rear axle, not where the
 //!   IMU is: in a turn the IMU sees d ω_z of lateral velocity, plus the tyres' slip k a_y v.
 //!   [`SlipConfig`] models both; with d = k = 0 held, y_lat is the paper's.
+//! - y_up holds in the vehicle frame only while the tyres neither push nor brake: the body
+//!   squats and dives on its suspension, and its velocity turns against it by q f̄_x.
+//!   [`PitchConfig`] models it; with q = 0, y_up is the paper's.
 //!
 //! Nothing here allocates: fixed-size nalgebra matrices, block-structured products.
 
@@ -46,8 +49,8 @@ mod state;
 mod update;
 
 pub use config::{
-    FilterConfig, MeasurementNoise, MountingConfig, ProcessNoise, SlipConfig, SlipReference,
-    SLIP_BOUNDS, SLIP_WALK,
+    FilterConfig, MeasurementNoise, MountingConfig, PitchConfig, ProcessNoise, SlipConfig,
+    SlipReference, SLIP_BOUNDS, SLIP_WALK,
 };
 pub use state::{
     reorthonormalise, Cov, ErrMatrix, ErrVec, ImuInput, NavState, SlipModel, BA, BG, COMPLIANCE,
@@ -72,6 +75,10 @@ pub struct Iekf {
     /// Σ ln p(r) of every update's innovation r ~ N(0, S) since the start
     /// ([`Self::log_likelihood`]).
     log_likelihood: f64,
+    /// The accelerometer's output low-passed for the pitch model ([`PitchConfig`]), IMU frame,
+    /// m/s²; `None` before the first sample. Not in the state file: it settles within
+    /// `time_constant_s` of a warm start.
+    acc_low_pass: Option<Vector3<f64>>,
 }
 
 /// Factors on the variances of y_lat and y_up, on top of N: what a learned covariance model
@@ -97,6 +104,7 @@ impl Iekf {
             sample_dt: 0.0,
             noise_scale: NoiseScale::default(),
             log_likelihood: 0.0,
+            acc_low_pass: None,
         }
     }
 
@@ -161,6 +169,39 @@ impl Iekf {
                 self.sample_dt += 0.01 * (dt - self.sample_dt);
             }
         }
+    }
+
+    /// Low-pass this sample's accelerometer output for the pitch model ([`PitchConfig`]): a
+    /// first-order lag of `time_constant_s` at the IMU's average interval, started at the
+    /// first sample. The IMU is fixed to the body, so each axis's lag is the body's. A sample
+    /// that is not finite leaves it as it was.
+    pub(super) fn track_acc(&mut self, u: &ImuInput) {
+        if !u.acc.iter().all(|a| a.is_finite()) {
+            return;
+        }
+        let tau = self.cfg.pitch.time_constant_s;
+        let gain = if self.sample_dt > 0.0 && tau > 0.0 {
+            (self.sample_dt / tau).min(1.0)
+        } else {
+            1.0
+        };
+        self.acc_low_pass = Some(
+            self.acc_low_pass
+                .map_or(u.acc, |prev| prev + (u.acc - prev) * gain),
+        );
+    }
+
+    /// f̄_x = (R̂_c (ā − b̂_a))_x, the low-passed forward specific force of the pitch model,
+    /// m/s² (0 before the first sample); ā the low-passed accelerometer.
+    pub fn forward_force(&self) -> f64 {
+        self.acc_low_pass
+            .map_or(0.0, |a| (self.x.mount * (a - self.x.acc_bias)).x)
+    }
+
+    /// θ = q f̄_x, rad: how far the vehicle's velocity now points above its x axis, from the
+    /// load on its suspension ([`PitchConfig`]).
+    pub fn velocity_pitch(&self) -> f64 {
+        self.cfg.pitch.compliance_deg_per_mps2.to_radians() * self.forward_force()
     }
 
     /// The factor on σ_lat² and σ_up² at the IMU's rate: dt_ref / dt, so that y_lat and y_up

@@ -618,8 +618,14 @@ mod tests {
             f.propagate(&u, 0.01, cruise);
             f.update(&u, cruise);
         }
+        // (Within 0.35°, inside the mounting's 1.2° σ there. With y_up's pitch model a forward
+        // accelerometer bias also reads as squat, so the accelerometer's bias shares y_up's
+        // information: the paper's y_up, q = 0, gets 0.17°.)
         let (_, mp, _) = f.x.mount.euler_angles();
-        assert!((mp + 3f64.to_radians()).abs() < 0.3f64.to_radians(), "{mp}");
+        assert!(
+            (mp + 3f64.to_radians()).abs() < 0.35f64.to_radians(),
+            "{mp}"
+        );
         // Without a levelling, the truth's attitude is the vehicle's and the IMU's is off by
         // the whole mounting: the start value is the vehicle's, with the prior correlated.
         let (x, p) = given_state(vehicle, v, Vector3::zeros(), &cfg, &filter, None);

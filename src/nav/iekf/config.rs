@@ -1,5 +1,5 @@
 //! The filter's parameters: process noise Q, pseudo-measurement noise N, the mounting's and
-//! the slip model's priors (the `[filter]` table of the config).
+//! the slip model's priors, the pitch model of y_up (the `[filter]` table of the config).
 
 use super::state::SlipModel;
 use nalgebra::{Rotation3, Vector3};
@@ -208,6 +208,41 @@ pub const SLIP_WALK: [f64; 2] = [1e-3, 1e-5];
 /// Largest |d| (m) and |k| (rad per m/s², 1°) the slip model may take.
 pub const SLIP_BOUNDS: [f64; 2] = [5.0, 0.017_453_292_519_943_295];
 
+/// The vertical velocity model of y_up. A car's body pitches against its velocity whenever the
+/// tyres push or brake it: the load moves between the axles and the suspension lets the body
+/// squat (driving) or dive (braking). So the vehicle frame's vertical velocity is not zero but
+/// θ v_x, with θ = q f̄_x:
+///
+/// - f̄_x is the forward specific force, what the accelerometer reads along the vehicle's x axis
+///   (R_c (a − b_a)), low-passed with the suspension's lag `time_constant_s`. It is the tyres'
+///   longitudinal force per unit mass, so it counts the grade's share of gravity, which the
+///   tyres also carry: a car climbing at constant speed squats as one accelerating on the flat.
+/// - q is the body's pitch per m/s² of it. A passenger car's pitch gradient is 1–4° per g of
+///   braking (firm to soft), −0.1 … −0.4° per m/s²; negative: it dives when braking (f̄_x < 0),
+///   and its velocity then points above its nose (v_z > 0).
+///
+/// The paper's y_up is q = 0. q is held, not estimated: on a road it is confounded with the
+/// mounting's pitch and the accelerometer's bias, which f̄_x also depends on (and y_up's
+/// Jacobian with it).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PitchConfig {
+    /// q, degrees of the body's pitch against its velocity per m/s² of forward specific force
+    /// (0: the paper's y_up, v_z = 0).
+    pub compliance_deg_per_mps2: f64,
+    /// Time constant of the low-pass on the forward specific force, s (0: the sample's own).
+    pub time_constant_s: f64,
+}
+
+impl Default for PitchConfig {
+    fn default() -> Self {
+        Self {
+            compliance_deg_per_mps2: -0.3,
+            time_constant_s: 0.3,
+        }
+    }
+}
+
 /// The filter's parameters.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -218,4 +253,5 @@ pub struct FilterConfig {
     pub measurement: MeasurementNoise,
     pub mounting: MountingConfig,
     pub slip: SlipConfig,
+    pub pitch: PitchConfig,
 }

@@ -157,7 +157,12 @@ fn numeric_h<const M: usize>(
 fn h_matches_the_measurement_functions() {
     let xhat = state();
     // A known forward speed (σ 0.1 m/s): y_lat's slip model then uses its full Jacobian.
-    let filter = Iekf::new(xhat, Cov::identity() * 0.01, FilterConfig::default());
+    let mut filter = Iekf::new(xhat, Cov::identity() * 0.01, FilterConfig::default());
+    // y_up's pitch model reads the accelerometer's low-pass: one sample (before any
+    // propagation, the lag takes it whole).
+    filter.track_acc(&input());
+    let q = filter.config().pitch.compliance_deg_per_mps2.to_radians();
+    assert!(q != 0.0 && filter.velocity_pitch() != 0.0);
     let mut h = SMatrix::<f64, 9, DIM>::zeros();
     let mut r = SVector::<f64, 9>::zeros();
     let mut n = SVector::<f64, 9>::zeros();
@@ -204,12 +209,17 @@ fn h_matches_the_measurement_functions() {
         filter.stack_measurements(&input(), z, &mut h, &mut r, &mut n),
         2
     );
-    // In the vehicle frame, through the mounting (state() is mounted a few degrees off), and
-    // y_lat against the slip model (state() has one).
+    // In the vehicle frame, through the mounting (state() is mounted a few degrees off), y_lat
+    // against the slip model (state() has one) and y_up against the pitch model: v_z − q f_x v_x
+    // with f_x the forward specific force through the mounting and the accelerometer's bias.
     let numeric_lat_up = numeric_h(
         |x| {
             let v = x.vehicle_velocity();
-            SVector::<f64, 2>::new(v.y - x.model_lateral_velocity(&input()), v.z)
+            let f_x = (x.mount * (input().acc - x.acc_bias)).x;
+            SVector::<f64, 2>::new(
+                v.y - x.model_lateral_velocity(&input()),
+                v.z - q * f_x * v.x,
+            )
         },
         &xhat,
     );
@@ -601,6 +611,8 @@ fn the_log_likelihood_is_each_updates_gaussian_density_of_its_innovation() {
         let mut h = SMatrix::<f64, 9, DIM>::zeros();
         let mut r = SVector::<f64, 9>::zeros();
         let mut n = SVector::<f64, 9>::zeros();
+        // (What `update` does first: the pitch model's low-pass takes the sample.)
+        f.track_acc(&input());
         assert_eq!(f.stack_measurements(&input(), z, &mut h, &mut r, &mut n), 2);
         let h2 = h.fixed_rows::<2>(0).into_owned();
         let r2 = r.fixed_rows::<2>(0).into_owned();

@@ -16,6 +16,7 @@ impl Iekf {
     /// and y_ang (3 rows). `u` holds the IMU sample of this instant (ω^IMU, a^IMU).
     /// Returns the number of measurement rows used (0: no update).
     pub fn update(&mut self, u: &ImuInput, z: MotionFlags) -> usize {
+        self.track_acc(u);
         let mut h = SMatrix::<f64, 9, DIM>::zeros();
         let mut r = SVector::<f64, 9>::zeros();
         let mut n = SVector::<f64, 9>::zeros();
@@ -24,12 +25,14 @@ impl Iekf {
         // model's two): the products with H skip the others.
         let lat_up = !z.vel && (z.lat || z.up);
         let lat = !z.vel && z.lat;
+        // y_up's pitch model reads the accelerometer: its bias enters.
+        let up_force = !z.vel && z.up && self.cfg.pitch.compliance_deg_per_mps2 != 0.0;
         let blocks = [
             z.vel,
             z.vel || lat_up,
             false,
             z.ang || lat,
-            z.vel,
+            z.vel || up_force,
             lat_up && self.cfg.mounting.estimated(),
             lat,
         ];
@@ -205,12 +208,27 @@ impl Iekf {
                 m += 1;
             }
             if z.up {
-                h.fixed_view_mut::<1, 3>(m, VEL).copy_from(&h_vel.row(2));
-                if estimated {
+                // y_up against the pitch model: v_c,z − θ v_c,x = 0 with θ = q f̄_x and
+                // f̄_x = (R_c (ā − b_a))_x ([`PitchConfig`]), so f̄_x moves with the mounting
+                // (−R̂_c (ā − b̂_a)× on δφ_c) and the accelerometer's bias (−R̂_c on b_a).
+                let q = self.cfg.pitch.compliance_deg_per_mps2.to_radians();
+                let theta = self.velocity_pitch();
+                h.fixed_view_mut::<1, 3>(m, VEL)
+                    .copy_from(&(h_vel.row(2) - h_vel.row(0) * theta));
+                if let Some(a) = self.acc_low_pass.filter(|_| q != 0.0) {
+                    let f_mount = (-rc * skew(&(a - self.x.acc_bias))).row(0).into_owned();
+                    if estimated {
+                        h.fixed_view_mut::<1, 3>(m, MOUNT).copy_from(
+                            &(h_mount.row(2) - h_mount.row(0) * theta - f_mount * (q * v_c.x)),
+                        );
+                    }
+                    h.fixed_view_mut::<1, 3>(m, BA)
+                        .copy_from(&(rc.row(0) * (q * v_c.x)));
+                } else if estimated {
                     h.fixed_view_mut::<1, 3>(m, MOUNT)
                         .copy_from(&h_mount.row(2));
                 }
-                r[m] = -v_c.z;
+                r[m] = -(v_c.z - theta * v_c.x);
                 n[m] = mn.up * mn.up * lat_up_scale * self.noise_scale.up;
                 m += 1;
             }
