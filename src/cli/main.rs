@@ -132,8 +132,8 @@ pub struct RunOptions {
     pub bias_trial: Option<f64>,
     /// Noise of y_lat / y_up: the paper's fixed N, or scaled at every instant by the learned
     /// covariance model (src/covariance).
-    /// `auto`: learned where the model takes the IMU's rate. Default: `[pipeline.filter]
-    /// covariances`' default, fixed.
+    /// `auto`: learned where the model takes the IMU's rate, fixed elsewhere. Default:
+    /// `[pipeline.filter] covariances`' default, auto.
     #[arg(long, value_parser = crate::choice::<Covariances>())]
     pub covariances: Option<Covariances>,
     /// Covariance model for `--covariances learned` (default: the shipped

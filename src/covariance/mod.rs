@@ -54,15 +54,15 @@ pub const MAX_HIDDEN: usize = 16;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Covariances {
-    /// The paper's fixed N (`[pipeline.filter.measurement] lat`, `up`). The default: the
-    /// shipped model, trained on KITTI alone, does not beat it on every IMU
-    /// (`models/README.md`).
-    #[default]
+    /// The paper's fixed N (`[pipeline.filter.measurement] lat`, `up`).
     Fixed,
     /// N scaled at every block by the covariance model; an IMU whose rate the model was not
     /// trained for is refused.
     Learned,
-    /// `learned` where the model takes the IMU's rate, `fixed` elsewhere (said once).
+    /// `learned` where the model takes the IMU's rate, `fixed` elsewhere (said once). The
+    /// default: the shipped model beats the fixed N on every IMU whose rate it takes
+    /// (`models/README.md`).
+    #[default]
     Auto,
 }
 

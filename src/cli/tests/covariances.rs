@@ -85,8 +85,8 @@ fn learned_covariances_scale_n_on_a_kitti_drive() {
     assert!(title(&o).ends_with("covariances: learned"), "{}", title(&o));
     let o = rinsw(repo(), &["eval", drive]);
     assert!(
-        title(&o).ends_with("covariances: fixed"),
-        "the default is the fixed N: {}",
+        title(&o).ends_with("covariances: learned"),
+        "the default is the learned N where the model takes the IMU's rate: {}",
         title(&o)
     );
 }
