@@ -636,3 +636,56 @@ fn the_log_likelihood_is_each_updates_gaussian_density_of_its_innovation() {
     calm.update(&input(), z);
     assert!(surprised.log_likelihood() < calm.log_likelihood() - 10.0);
 }
+
+#[test]
+fn the_pitch_models_forward_force_lags_by_its_time_constant_and_skips_a_bad_sample() {
+    let cfg = FilterConfig::default();
+    let tau = cfg.pitch.time_constant_s;
+    let mut x = state();
+    x.mount = Rotation3::identity();
+    x.acc_bias = Vector3::zeros();
+    let mut f = Iekf::new(x, random_spd(3), cfg);
+    assert_eq!(f.velocity_pitch(), 0.0, "nothing before the first sample");
+    let level = ImuInput {
+        gyro: Vector3::zeros(),
+        acc: Vector3::new(0.0, 0.0, 9.81),
+    };
+    // Level cruise, then the brakes: −2 m/s² along the vehicle's x axis from one sample on.
+    let braking = ImuInput {
+        acc: Vector3::new(-2.0, 0.0, 9.81),
+        ..level
+    };
+    let dt = 0.01;
+    f.propagate(&level, dt, MotionFlags::NONE);
+    f.update(&level, MotionFlags::NONE);
+    assert!(f.forward_force().abs() < 1e-12);
+    let steps = (tau / dt).round() as usize;
+    for _ in 0..steps {
+        f.propagate(&braking, dt, MotionFlags::NONE);
+        f.update(&braking, MotionFlags::NONE);
+    }
+    // One time constant in: about 1 − 1/e of the step, as a first-order lag.
+    let share = f.forward_force() / -2.0;
+    assert!((0.6..0.67).contains(&share), "{share}");
+    // The body dives, and its velocity points above its nose: θ > 0 for q < 0.
+    let theta = f.velocity_pitch();
+    assert_relative_eq!(
+        theta,
+        cfg.pitch.compliance_deg_per_mps2.to_radians() * f.forward_force(),
+        epsilon = 1e-15
+    );
+    assert!(theta > 0.0);
+    // A sample that is not finite leaves the low-pass as it was.
+    let before = f.forward_force();
+    f.track_acc(&ImuInput {
+        acc: Vector3::new(f64::NAN, 0.0, 9.81),
+        ..level
+    });
+    assert_eq!(f.forward_force(), before);
+    // q = 0 is the paper's level y_up, whatever the force.
+    let mut paper = cfg;
+    paper.pitch.compliance_deg_per_mps2 = 0.0;
+    let mut p = Iekf::new(x, random_spd(3), paper);
+    p.track_acc(&braking);
+    assert_eq!(p.velocity_pitch(), 0.0);
+}
