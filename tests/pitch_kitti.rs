@@ -41,20 +41,17 @@ fn pitch_against_force(seq: &rinsw::dataset::Sequence, tau: f64) -> Vec<(f64, f6
     // KITTI's truth is at the IMU's 100 Hz: 100 pairs a second.
     pairs
         .chunks_exact(100)
-        .map(|c| {
-            let n = c.len() as f64;
-            (
-                c.iter().map(|p| p.0).sum::<f64>() / n,
-                c.iter().map(|p| p.1).sum::<f64>() / n,
-            )
-        })
+        .map(|c| (mean(c.iter().map(|p| p.0)), mean(c.iter().map(|p| p.1))))
         .collect()
 }
 
+fn mean(x: impl Iterator<Item = f64> + Clone) -> f64 {
+    x.clone().sum::<f64>() / x.count() as f64
+}
+
 fn variance(x: impl Iterator<Item = f64> + Clone) -> f64 {
-    let n = x.clone().count() as f64;
-    let mean = x.clone().sum::<f64>() / n;
-    x.map(|v| (v - mean).powi(2)).sum::<f64>() / n
+    let m = mean(x.clone());
+    mean(x.map(|v| (v - m).powi(2)))
 }
 
 #[test]
@@ -78,8 +75,8 @@ fn the_truth_pitches_with_the_forward_force_and_the_pitch_model_beats_a_level_y_
         let pairs = pitch_against_force(&seq, pitch.time_constant_s);
         assert!(pairs.len() > 60, "{drive}: {} s of driving", pairs.len());
         let (mp, mf) = (
-            pairs.iter().map(|p| p.0).sum::<f64>() / pairs.len() as f64,
-            pairs.iter().map(|p| p.1).sum::<f64>() / pairs.len() as f64,
+            mean(pairs.iter().map(|p| p.0)),
+            mean(pairs.iter().map(|p| p.1)),
         );
         let cov: f64 = pairs.iter().map(|p| (p.0 - mp) * (p.1 - mf)).sum();
         let var_f: f64 = pairs.iter().map(|p| (p.1 - mf).powi(2)).sum();

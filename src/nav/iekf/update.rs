@@ -215,19 +215,19 @@ impl Iekf {
                 let theta = self.velocity_pitch();
                 h.fixed_view_mut::<1, 3>(m, VEL)
                     .copy_from(&(h_vel.row(2) - h_vel.row(0) * theta));
-                if let Some(a) = self.acc_low_pass.filter(|_| q != 0.0) {
-                    let f_mount = (-rc * skew(&(a - self.x.acc_bias))).row(0).into_owned();
-                    if estimated {
-                        h.fixed_view_mut::<1, 3>(m, MOUNT).copy_from(
-                            &(h_mount.row(2) - h_mount.row(0) * theta - f_mount * (q * v_c.x)),
-                        );
-                    }
-                    h.fixed_view_mut::<1, 3>(m, BA)
-                        .copy_from(&(rc.row(0) * (q * v_c.x)));
-                } else if estimated {
+                // ∂(θ v_c,x)/∂(δφ_c, b_a) through f̄_x; none before the first sample.
+                let (d_mount, d_bias) = self.acc_low_pass.map_or(Default::default(), |a| {
+                    let qv = q * v_c.x;
+                    (
+                        (-rc * skew(&(a - self.x.acc_bias))).row(0) * qv,
+                        -rc.row(0) * qv,
+                    )
+                });
+                if estimated {
                     h.fixed_view_mut::<1, 3>(m, MOUNT)
-                        .copy_from(&h_mount.row(2));
+                        .copy_from(&(h_mount.row(2) - h_mount.row(0) * theta - d_mount));
                 }
+                h.fixed_view_mut::<1, 3>(m, BA).copy_from(&-d_bias);
                 r[m] = -(v_c.z - theta * v_c.x);
                 n[m] = mn.up * mn.up * lat_up_scale * self.noise_scale.up;
                 m += 1;
