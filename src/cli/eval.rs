@@ -4,7 +4,7 @@ use super::{mount, parse_rpy_deg, plot, report_fallback, report_rejections, run_
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use rinsw::dataset::{self};
-use rinsw::eval;
+use rinsw::eval::{self, TruthFrame};
 use rinsw::report::{format_slip_table, format_table, TableRow};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -26,6 +26,11 @@ pub struct EvalArgs {
     /// Rz(yaw)·Ry(pitch)·Rx(roll)) would record them; the truth is unchanged.
     #[arg(long, value_parser = parse_rpy_deg, allow_hyphen_values = true)]
     pub mount_imu: Option<[f64; 3]>,
+    /// Frame of the truth's attitude for t_rel: the vehicle's (the truth's box turned so that
+    /// its own velocity is along x; what the gateway reports), or the box's as recorded
+    /// (`src/eval/frame.rs`).
+    #[arg(long, value_parser = crate::choice::<TruthFrame>(), default_value_t = TruthFrame::Vehicle)]
+    pub truth_frame: TruthFrame,
 }
 
 pub fn eval_cmd(a: EvalArgs) -> Result<()> {
@@ -55,7 +60,10 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
         for run in &runs {
             report_fallback(&seq, run);
             let traj = run.trajectory();
-            match (eval::evaluate(&traj, &seq.gt), run.never_initialised(&cfg)) {
+            match (
+                eval::evaluate(&traj, &seq.gt, a.truth_frame),
+                run.never_initialised(&cfg),
+            ) {
                 (Some(m), _) => rows.push(TableRow::new(&seq, run, a.run.detector, m)),
                 (None, Some(why)) => eprintln!("{} {}: {why}", seq.name, run.method.label()),
                 (None, None) => eprintln!(

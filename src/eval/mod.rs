@@ -2,6 +2,7 @@
 //! final distance), KITTI t_rel (odometry devkit), TUM trajectory files for evo, and top-view
 //! plots in the style of the paper's Fig. 1.
 
+pub mod frame;
 pub mod kitti;
 pub mod metrics;
 pub mod plot;
@@ -10,5 +11,6 @@ pub mod stops;
 pub mod traj;
 pub mod tum;
 
+pub use frame::TruthFrame;
 pub use metrics::{aggregate, evaluate, Metrics};
 pub use traj::TrajPoint;

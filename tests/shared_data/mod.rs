@@ -26,6 +26,7 @@ pub fn run_lstm(
         &mut |_, _| {},
     )
     .expect("run");
-    let m = rinsw::eval::evaluate(&r.trajectory(), &seq.gt).expect("scored");
+    let m = rinsw::eval::evaluate(&r.trajectory(), &seq.gt, rinsw::eval::TruthFrame::Vehicle)
+        .expect("scored");
     (r, m)
 }
