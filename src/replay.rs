@@ -11,6 +11,7 @@ use crate::detector::spec::{BuildError, DetectorSpec};
 use crate::detector::DetectorKind;
 use crate::detector::{Detector, Thresholds};
 use crate::eval::TrajPoint;
+use crate::nav::iekf::NavState;
 use crate::nav::imu::{ImuSample, GRAVITY};
 use crate::nav::init::{
     given_state, uncalibrated, velocity_increments, Alignment, InitConfig, Levelling,
@@ -230,15 +231,26 @@ impl Run {
             .collect()
     }
 
-    /// The estimated trajectory from the moment the filter runs.
+    /// The estimated trajectory from the moment the filter runs, with the vehicle's attitude
+    /// (what the gateway reports).
     pub fn trajectory(&self) -> Vec<TrajPoint> {
+        self.trajectory_with(|s| s.vehicle_attitude())
+    }
+
+    /// The same with the IMU's own attitude (for a truth that is the IMU's, as KITTI's OXTS
+    /// is: [`crate::eval::frame`]).
+    pub fn imu_trajectory(&self) -> Vec<TrajPoint> {
+        self.trajectory_with(|s| s.chi.rot)
+    }
+
+    fn trajectory_with(&self, attitude: impl Fn(&NavState) -> Rotation3<f64>) -> Vec<TrajPoint> {
         self.outputs
             .iter()
             .filter(|o| o.status == Status::Running)
             .map(|o| TrajPoint {
                 t: o.t,
                 p: o.state.chi.p,
-                q: UnitQuaternion::from_rotation_matrix(&o.state.vehicle_attitude()),
+                q: UnitQuaternion::from_rotation_matrix(&attitude(&o.state)),
             })
             .collect()
     }

@@ -7,7 +7,7 @@
 mod shared_data;
 
 use rinsw::eval::frame::{travel_direction, vehicle_in_truth_body};
-use rinsw::eval::TruthFrame;
+use rinsw::eval::TRelFrame;
 use rinsw::pipeline::PipelineConfig;
 use rinsw::report::final_mounting;
 
@@ -36,7 +36,7 @@ fn the_boxs_tilt_from_the_truth_matches_the_filters_mounting_and_the_vehicle_fra
         let (run, m) = shared_data::run_lstm(&seq, &cfg);
         let ([_, m_pitch, m_yaw], [_, s_pitch, _]) = final_mounting(&run).expect("running");
         let boxed =
-            rinsw::eval::evaluate(&run.trajectory(), &seq.gt, TruthFrame::Box).expect("scored");
+            rinsw::eval::evaluate(&run.trajectory(), &seq.gt, TRelFrame::Box).expect("scored");
         let (v, b) = (m.t_rel_pct.expect("t_rel"), boxed.t_rel_pct.expect("t_rel"));
         println!(
             "{drive}: the direction of travel in the box's frame: pitch {pitch:.2}°, yaw {yaw:.2}°; \

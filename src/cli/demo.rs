@@ -78,7 +78,7 @@ pub fn demo(a: DemoArgs) -> Result<()> {
         json: false,
         plots: Some(a.out.clone()),
         mount_imu: None,
-        truth_frame: eval::TruthFrame::Vehicle,
+        t_rel_frame: eval::TRelFrame::Vehicle,
     })?;
     println!("plot: {}", a.out.join("sim_urban.png").display());
     demo_through_can(&a, &drive, &seq)?;
@@ -123,7 +123,7 @@ fn demo_handling(a: &DemoArgs) -> Result<()> {
             json: false,
             plots: None,
             mount_imu: None,
-            truth_frame: eval::TruthFrame::Vehicle,
+            t_rel_frame: eval::TRelFrame::Vehicle,
         })?;
     }
     Ok(())
@@ -205,7 +205,7 @@ fn demo_through_can(a: &DemoArgs, drive: &rinsw::sim::SimDrive, seq: &Sequence) 
         cfg.detector.kind,
         summary.warm_start
     );
-    match eval::evaluate(&traj, &seq.gt, eval::TruthFrame::Vehicle) {
+    match eval::evaluate(&traj, &seq.gt, eval::TRelFrame::Vehicle) {
         Some(m) => println!(
             "RINS-W via CAN (daemon loop, decoded output frames): m-ATE / aligned m-ATE / final = {:.1} / {:.1} / {:.1} m over {:.0} m",
             m.m_ate_m, m.aligned_m_ate_m, m.final_error_m, m.distance_m

@@ -4,7 +4,7 @@ use super::{mount, parse_rpy_deg, plot, report_fallback, report_rejections, run_
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use rinsw::dataset::{self};
-use rinsw::eval::{self, TruthFrame};
+use rinsw::eval::{self, TRelFrame};
 use rinsw::report::{format_slip_table, format_table, TableRow};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -26,14 +26,19 @@ pub struct EvalArgs {
     /// Rz(yaw)·Ry(pitch)·Rx(roll)) would record them; the truth is unchanged.
     #[arg(long, value_parser = parse_rpy_deg, allow_hyphen_values = true)]
     pub mount_imu: Option<[f64; 3]>,
-    /// Frame of the truth's attitude for t_rel: the vehicle's (the truth's box turned so that
-    /// its own velocity is along x; what the gateway reports), or the box's as recorded
-    /// (`src/eval/frame.rs`).
-    #[arg(long, value_parser = crate::choice::<TruthFrame>(), default_value_t = TruthFrame::Vehicle)]
-    pub truth_frame: TruthFrame,
+    /// Which attitudes t_rel compares (`src/eval/frame.rs`): `vehicle`, the reported vehicle
+    /// attitude against the truth turned into the vehicle frame (by the truth's own velocity);
+    /// `imu`, the IMU's attitude against the truth as recorded (the paper's and AI-IMU's
+    /// convention, for a truth that is the IMU's, as KITTI's); `box`, the vehicle attitude
+    /// against the truth as recorded (the tables before 2026-12-18).
+    #[arg(long, value_parser = crate::choice::<TRelFrame>(), default_value_t = TRelFrame::Vehicle)]
+    pub t_rel_frame: TRelFrame,
 }
 
 pub fn eval_cmd(a: EvalArgs) -> Result<()> {
+    if a.t_rel_frame.imu_attitude() && a.mount_imu.is_some() {
+        bail!("--t-rel-frame imu scores the IMU's attitude against a truth that is the IMU's own; with --mount-imu the IMU is turned away from its truth (use vehicle)");
+    }
     let cfg = a.run.pipeline_config();
     let mut rows = Vec::new();
     let mut failures = 0;
@@ -60,10 +65,12 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
         for run in &runs {
             report_fallback(&seq, run);
             let traj = run.trajectory();
-            match (
-                eval::evaluate(&traj, &seq.gt, a.truth_frame),
-                run.never_initialised(&cfg),
-            ) {
+            let scored = if a.t_rel_frame.imu_attitude() {
+                eval::evaluate(&run.imu_trajectory(), &seq.gt, a.t_rel_frame)
+            } else {
+                eval::evaluate(&traj, &seq.gt, a.t_rel_frame)
+            };
+            match (scored, run.never_initialised(&cfg)) {
                 (Some(m), _) => rows.push(TableRow::new(&seq, run, a.run.detector, m)),
                 (None, Some(why)) => eprintln!("{} {}: {why}", seq.name, run.method.label()),
                 (None, None) => eprintln!(

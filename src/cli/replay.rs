@@ -50,7 +50,7 @@ pub fn replay_cmd(a: ReplayArgs) -> Result<()> {
             std::fs::File::create(&csv).with_context(|| format!("creating {}", csv.display()))?;
         report::write_samples_csv(std::io::BufWriter::new(file), &run.outputs)
             .with_context(|| format!("writing {}", csv.display()))?;
-        if let Some(m) = eval::evaluate(&traj, &seq.gt, eval::TruthFrame::Vehicle) {
+        if let Some(m) = eval::evaluate(&traj, &seq.gt, eval::TRelFrame::Vehicle) {
             rows.push(TableRow::new(&seq, run, a.run.detector, m));
         }
         for (i, r) in run.rejected.iter().take(5) {

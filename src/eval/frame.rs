@@ -11,34 +11,49 @@
 //! t_rel (the KITTI devkit) expresses each segment in the frame of its first pose, so a fixed
 //! difference of δ between the two frames turns every segment by δ and adds up to δ (in rad)
 //! of relative error: 0.5° is 0.9 % of every segment, the size of the figures t_rel is read
-//! for. [`TruthFrame::Vehicle`], the default of every table, therefore turns the truth into
-//! the vehicle frame first: [`vehicle_in_truth_body`] finds the direction of travel in the
-//! truth's body frame from the truth alone (never from the estimate), and each truth attitude
-//! R_WO becomes R_WO R_OV. Positions, and so m-ATE, aligned m-ATE and the final error, do not
-//! depend on it. [`TruthFrame::Box`] scores against the box's attitude as recorded (what the
-//! tables did before 2026-12-18, and how the paper and AI-IMU score an IMU-frame estimate).
+//! for. The pair of frames compared is therefore a choice ([`TRelFrame`]):
+//! - `Vehicle`, the default of every table: the estimate's vehicle attitude (what the gateway
+//!   reports) against the truth turned into the vehicle frame. [`vehicle_in_truth_body`] finds
+//!   the direction of travel in the truth's body frame from the truth alone (never from the
+//!   estimate), and each truth attitude R_WO becomes R_WO R_OV.
+//! - `Imu`: the estimate's IMU attitude against the truth as recorded: the convention of the
+//!   paper and of AI-IMU, right where the truth is the IMU's own (KITTI's OXTS is both), not
+//!   for an IMU turned away from its truth (`eval --mount-imu`).
+//! - `Box`: the vehicle attitude against the truth as recorded, which mixes the two frames:
+//!   what the tables did before this choice existed, kept to reproduce their figures.
+//!
+//! Positions, and so m-ATE, aligned m-ATE and the final error, do not depend on the choice.
 
 use crate::dataset::GtSample;
 use nalgebra::{UnitQuaternion, Vector3};
 
-/// Which frame a truth's attitude is taken in for t_rel.
+/// Which attitudes t_rel compares (module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum TruthFrame {
-    /// The vehicle's: the truth's box turned so that its direction of travel is x.
+pub enum TRelFrame {
+    /// The estimate's vehicle attitude against the truth turned into the vehicle frame.
     #[default]
     Vehicle,
-    /// The truth's box, as recorded.
+    /// The estimate's IMU attitude against the truth as recorded.
+    Imu,
+    /// The estimate's vehicle attitude against the truth as recorded.
     Box,
 }
 
-crate::named!(TruthFrame, "truth frame", [Vehicle => "vehicle", Box => "box"]);
+crate::named!(TRelFrame, "t_rel frame", [Vehicle => "vehicle", Imu => "imu", Box => "box"]);
+
+impl TRelFrame {
+    /// Whether the estimate's attitude to score is the IMU's (else the vehicle's).
+    pub fn imu_attitude(self) -> bool {
+        self == Self::Imu
+    }
+}
 
 /// Truth rows below this speed do not say where the vehicle points, m/s: at walking pace the
 /// INS's velocity noise (a few cm/s) is a degree of direction.
 pub const MIN_SPEED_MPS: f64 = 5.0;
 
-/// Rows needed at speed for a direction of travel (10 s of 10 Hz truth); fewer leave the
-/// truth's frame as it is.
+/// Rows needed at speed for a direction of travel (1 s of KITTI's 100 Hz truth, 5 s of
+/// comma2k19's 20 Hz); fewer leave the truth's frame as it is.
 pub const MIN_ROWS: usize = 100;
 
 /// R_OV: the vehicle frame in the truth's body frame, from the truth's own velocity. Its x axis
@@ -74,11 +89,12 @@ fn median(x: &mut [f64]) -> f64 {
     }
 }
 
-/// `gt` with its attitudes in `frame` (rows without attitude are left as they are).
-pub fn in_frame(gt: &[GtSample], frame: TruthFrame) -> Vec<GtSample> {
+/// `gt` with its attitudes as `frame` scores them: turned into the vehicle frame for
+/// [`TRelFrame::Vehicle`], as recorded otherwise (rows without attitude are left as they are).
+pub fn truth_for(gt: &[GtSample], frame: TRelFrame) -> Vec<GtSample> {
     let turn = match frame {
-        TruthFrame::Box => None,
-        TruthFrame::Vehicle => vehicle_in_truth_body(gt),
+        TRelFrame::Box | TRelFrame::Imu => None,
+        TRelFrame::Vehicle => vehicle_in_truth_body(gt),
     };
     gt.iter()
         .map(|g| GtSample {
@@ -140,25 +156,26 @@ mod tests {
             .normalize();
         assert!((d - want).norm() < 1e-9, "{d} vs {want}");
         // The turned truth's body-frame velocity has no lateral or vertical part.
-        let turned = in_frame(&gt, TruthFrame::Vehicle);
+        let turned = truth_for(&gt, TRelFrame::Vehicle);
         let body = turned[1]
             .q
             .expect("attitude")
             .inverse_transform_vector(&turned[1].v);
         assert!(body.y.abs() < 1e-9 && body.z.abs() < 1e-9, "{body}");
-        // Positions, velocities and times are untouched; `Box` changes nothing.
+        // Positions, velocities and times are untouched; `Box` and `Imu` change nothing.
         assert!(turned
             .iter()
             .zip(&gt)
             .all(|(a, b)| a.t == b.t && a.p == b.p && a.v == b.v));
-        assert_eq!(in_frame(&gt, TruthFrame::Box), gt);
+        assert_eq!(truth_for(&gt, TRelFrame::Box), gt);
+        assert_eq!(truth_for(&gt, TRelFrame::Imu), gt);
     }
 
     #[test]
     fn too_few_rows_at_speed_or_no_attitude_leave_the_truth_as_recorded() {
         let slow = drive((0.0, 0.01, 0.01), MIN_SPEED_MPS - 0.5, 400, 0);
         assert!(vehicle_in_truth_body(&slow).is_none());
-        assert_eq!(in_frame(&slow, TruthFrame::Vehicle), slow);
+        assert_eq!(truth_for(&slow, TRelFrame::Vehicle), slow);
         let short = drive((0.0, 0.01, 0.01), 12.0, MIN_ROWS - 1, 0);
         assert!(vehicle_in_truth_body(&short).is_none());
         let mut blind = drive((0.0, 0.01, 0.01), 12.0, 400, 0);

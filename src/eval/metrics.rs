@@ -5,7 +5,7 @@
 //! linearly interpolated there: no ground-truth value is ever made up, except for t_rel, whose
 //! devkit needs a 10 Hz pose grid (see [`super::kitti`]).
 
-use super::frame::{in_frame, TruthFrame};
+use super::frame::{truth_for, TRelFrame};
 use super::kitti;
 use super::traj::{interp_position, TrajPoint};
 use crate::dataset::GtSample;
@@ -53,9 +53,9 @@ struct Match {
 ///   matched points ([`fit_se2`]), then take the mean planar error.
 /// - final error: "the final distance between the un-aligned estimates and the ground truth",
 ///   3-D, at the last matched row.
-/// - t_rel: the KITTI devkit's, with the truth's attitude taken in `frame`
-///   ([`super::frame`]: the estimate's attitude is the vehicle's).
-pub fn evaluate(est: &[TrajPoint], gt: &[GtSample], frame: TruthFrame) -> Option<Metrics> {
+/// - t_rel: the KITTI devkit's, comparing the attitudes `frame` names ([`super::frame`]):
+///   `est` carries the vehicle's attitude, or the IMU's for [`TRelFrame::Imu`].
+pub fn evaluate(est: &[TrajPoint], gt: &[GtSample], frame: TRelFrame) -> Option<Metrics> {
     let gt: Vec<GtSample> = gt
         .iter()
         .filter(|g| g.t.is_finite() && g.p.iter().all(|x| x.is_finite()))
@@ -90,7 +90,7 @@ pub fn evaluate(est: &[TrajPoint], gt: &[GtSample], frame: TruthFrame) -> Option
         / n;
 
     let distance_m = matched.windows(2).map(|w| (w[1].gt - w[0].gt).norm()).sum();
-    let t_rel = kitti::t_rel(est, &in_frame(&gt, frame));
+    let t_rel = kitti::t_rel(est, &truth_for(&gt, frame));
     Some(Metrics {
         duration_s: last.t - first.t,
         distance_m,

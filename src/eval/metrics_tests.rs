@@ -44,7 +44,7 @@ fn on_circle(t: f64) -> TrajPoint {
 fn identical_trajectories_give_zero_errors() {
     let est = est_of(times(200.0, 100.0), on_circle);
     let gt = gt_of(times(200.0, 100.0), true);
-    let m = evaluate(&est, &gt, TruthFrame::Box).expect("matched");
+    let m = evaluate(&est, &gt, TRelFrame::Box).expect("matched");
     assert_eq!(m.n_matched, gt.len());
     assert_abs_diff_eq!(m.m_ate_m, 0.0, epsilon = 1e-12);
     assert_abs_diff_eq!(m.aligned_m_ate_m, 0.0, epsilon = 1e-9);
@@ -75,7 +75,7 @@ fn planar_rigid_motion_is_removed_by_alignment_only() {
         }
     });
     let gt = gt_of(times(200.0, 100.0), true);
-    let m = evaluate(&est, &gt, TruthFrame::Box).expect("matched");
+    let m = evaluate(&est, &gt, TRelFrame::Box).expect("matched");
     assert!(m.m_ate_m > 10.0, "m-ATE {}", m.m_ate_m);
     assert_abs_diff_eq!(m.aligned_m_ate_m, 0.0, epsilon = 1e-6);
     // t_rel compares relative poses, so a global rigid motion does not count either.
@@ -93,7 +93,7 @@ fn constant_offset_gives_planar_m_ate_and_3d_final_error() {
             q,
         }
     });
-    let m = evaluate(&est, &gt_of(times(50.0, 100.0), true), TruthFrame::Box).expect("matched");
+    let m = evaluate(&est, &gt_of(times(50.0, 100.0), true), TRelFrame::Box).expect("matched");
     assert_abs_diff_eq!(m.m_ate_m, 5.0, epsilon = 1e-9);
     assert_abs_diff_eq!(m.aligned_m_ate_m, 0.0, epsilon = 1e-6);
     assert_abs_diff_eq!(m.final_error_m, 13.0, epsilon = 1e-9);
@@ -115,7 +115,7 @@ fn t_rel_of_a_one_percent_scale_error_on_a_500_m_line_is_one_percent() {
             v: Vector3::zeros(),
         })
         .collect();
-    let m = evaluate(&est, &gt, TruthFrame::Box).expect("matched");
+    let m = evaluate(&est, &gt, TRelFrame::Box).expect("matched");
     // Each segment overshoots its nominal length by at most one 1 m pose step: 1 to 1.01 %.
     let t_rel = m.t_rel_pct.expect("t_rel");
     assert!((0.999..=1.0101).contains(&t_rel), "t_rel {t_rel}");
@@ -163,7 +163,7 @@ fn sparse_ground_truth_is_matched_by_interpolating_the_estimate() {
     let gt_times = (0..320).map(|k| -1.987 + 0.2 * k as f64);
     let gt = gt_of(gt_times.clone(), false);
     let inside = gt_times.filter(|&t| (0.0..=60.0).contains(&t)).count();
-    let m = evaluate(&est, &gt, TruthFrame::Box).expect("matched");
+    let m = evaluate(&est, &gt, TRelFrame::Box).expect("matched");
     assert_eq!(m.n_matched, inside);
     // Linear interpolation over 10 ms at 1 m/s² centripetal: ≤ h²/8·|p''| = 1.25e-5 m. The
     // nearest sample (3 ms away at 10 m/s) would be 3 cm off.
@@ -176,23 +176,19 @@ fn sparse_ground_truth_is_matched_by_interpolating_the_estimate() {
 fn fewer_than_two_matched_rows_give_none() {
     let est = est_of(times(10.0, 100.0), on_circle);
     assert_eq!(
-        evaluate(
-            &est,
-            &gt_of([20.0, 30.0].into_iter(), true),
-            TruthFrame::Box
-        ),
+        evaluate(&est, &gt_of([20.0, 30.0].into_iter(), true), TRelFrame::Box),
         None
     );
     assert_eq!(
-        evaluate(&est, &gt_of([5.0, 30.0].into_iter(), true), TruthFrame::Box),
+        evaluate(&est, &gt_of([5.0, 30.0].into_iter(), true), TRelFrame::Box),
         None
     );
     assert_eq!(
-        evaluate(&[], &gt_of([1.0, 2.0].into_iter(), true), TruthFrame::Box),
+        evaluate(&[], &gt_of([1.0, 2.0].into_iter(), true), TRelFrame::Box),
         None
     );
     assert!(
-        evaluate(&est, &gt_of([0.0, 10.0].into_iter(), true), TruthFrame::Box).is_some(),
+        evaluate(&est, &gt_of([0.0, 10.0].into_iter(), true), TRelFrame::Box).is_some(),
         "span ends included"
     );
 }
@@ -202,7 +198,7 @@ fn non_finite_ground_truth_rows_are_skipped() {
     let est = est_of(times(10.0, 100.0), on_circle);
     let mut gt = gt_of(times(10.0, 10.0), true);
     gt[5].p.x = f64::NAN;
-    let m = evaluate(&est, &gt, TruthFrame::Box).expect("matched");
+    let m = evaluate(&est, &gt, TRelFrame::Box).expect("matched");
     assert_eq!(m.n_matched, gt.len() - 1);
     assert!(m.m_ate_m.is_finite() && m.m_ate_m < 1e-3);
 }
@@ -319,8 +315,8 @@ fn t_rel_scores_a_vehicle_frame_estimate_against_the_truth_turned_into_the_vehic
             v: Vector3::new(12.0, 0.0, 0.0),
         })
         .collect();
-    let as_recorded = evaluate(&est, &gt, TruthFrame::Box).expect("matched");
-    let vehicle = evaluate(&est, &gt, TruthFrame::Vehicle).expect("matched");
+    let as_recorded = evaluate(&est, &gt, TRelFrame::Box).expect("matched");
+    let vehicle = evaluate(&est, &gt, TRelFrame::Vehicle).expect("matched");
     let (b, v) = (
         as_recorded.t_rel_pct.expect("t_rel"),
         vehicle.t_rel_pct.expect("t_rel"),

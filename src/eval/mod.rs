@@ -11,6 +11,6 @@ pub mod stops;
 pub mod traj;
 pub mod tum;
 
-pub use frame::TruthFrame;
+pub use frame::TRelFrame;
 pub use metrics::{aggregate, evaluate, Metrics};
 pub use traj::TrajPoint;

@@ -24,7 +24,7 @@ fn runs(seconds: f64, seed: u64, name: &str) -> (Sequence, Vec<Run>) {
 fn rows_of(seq: &Sequence, runs: &[Run]) -> Vec<TableRow> {
     runs.iter()
         .map(|r| {
-            let m = eval::evaluate(&r.trajectory(), &seq.gt, eval::TruthFrame::Vehicle)
+            let m = eval::evaluate(&r.trajectory(), &seq.gt, eval::TRelFrame::Vehicle)
                 .expect("metrics");
             TableRow::new(seq, r, DetectorKind::Oracle, m)
         })

@@ -26,7 +26,7 @@ pub fn run_lstm(
         &mut |_, _| {},
     )
     .expect("run");
-    let m = rinsw::eval::evaluate(&r.trajectory(), &seq.gt, rinsw::eval::TruthFrame::Vehicle)
+    let m = rinsw::eval::evaluate(&r.trajectory(), &seq.gt, rinsw::eval::TRelFrame::Vehicle)
         .expect("scored");
     (r, m)
 }
