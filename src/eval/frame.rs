@@ -58,23 +58,33 @@ pub const MIN_ROWS: usize = 100;
 
 /// R_OV: the vehicle frame in the truth's body frame, from the truth's own velocity. Its x axis
 /// is the median direction of the body-frame velocity (pitch and yaw medians apart) over the
-/// rows at speed with a finite velocity and an attitude; medians, so that turns (slip) and
-/// braking (dive) do not move it. Roll is left as it is: a velocity does not show it. `None`
+/// rows at speed with a finite velocity and an attitude; medians, so that turns (slip),
+/// braking (dive) and reversing do not move it. Roll is left as it is: a velocity does not show it. `None`
 /// when fewer than [`MIN_ROWS`] rows qualify.
 pub fn vehicle_in_truth_body(gt: &[GtSample]) -> Option<UnitQuaternion<f64>> {
-    let (mut pitch, mut yaw): (Vec<f64>, Vec<f64>) = gt
+    let body: Vec<Vector3<f64>> = gt
         .iter()
         .filter_map(|g| {
             let q = g.q?;
             let finite = g.v.iter().all(|x| x.is_finite());
             (finite && g.v.norm() >= MIN_SPEED_MPS).then(|| q.inverse_transform_vector(&g.v))
         })
-        .map(|b| (b.z.atan2(b.x.hypot(b.y)), b.y.atan2(b.x)))
-        .unzip();
-    if pitch.len() < MIN_ROWS {
+        .collect();
+    if body.len() < MIN_ROWS {
         return None;
     }
-    let (p, y) = (median(&mut pitch), median(&mut yaw));
+    // Yaws are taken about the mean direction, so that they do not wrap at ±180°: a box
+    // mounted facing backwards, or a car reversing at speed for a while, stays in one piece.
+    let mean: Vector3<f64> = body.iter().map(|b| b.normalize()).sum();
+    let y0 = mean.y.atan2(mean.x);
+    let (mut pitch, mut yaw): (Vec<f64>, Vec<f64>) = body
+        .iter()
+        .map(|b| {
+            let d = b.y.atan2(b.x) - y0;
+            (b.z.atan2(b.x.hypot(b.y)), d.sin().atan2(d.cos()))
+        })
+        .unzip();
+    let (p, y) = (median(&mut pitch), y0 + median(&mut yaw));
     // Rz(y)·Ry(−p) takes x to (cos p cos y, cos p sin y, sin p), the direction of travel.
     Some(UnitQuaternion::from_euler_angles(0.0, -p, y))
 }
@@ -169,6 +179,23 @@ mod tests {
             .all(|(a, b)| a.t == b.t && a.p == b.p && a.v == b.v));
         assert_eq!(truth_for(&gt, TRelFrame::Box), gt);
         assert_eq!(truth_for(&gt, TRelFrame::Imu), gt);
+    }
+
+    #[test]
+    fn a_box_facing_backwards_is_turned_round_in_one_piece() {
+        // Yawed 180° from the vehicle, with the velocity 0.1° left and right of its axis on
+        // alternate rows: the body-frame yaws are +179.9° and −179.9°, whose plain median
+        // (of an even count) is 0°, the box's own x axis: backwards.
+        let mut gt = drive((0.0, 0.0, std::f64::consts::PI), 12.0, 400, 0);
+        for (k, g) in gt.iter_mut().enumerate() {
+            let side = if k % 2 == 0 { 0.1f64 } else { -0.1 }.to_radians();
+            g.v = UnitQuaternion::from_euler_angles(0.0, 0.0, side) * g.v;
+        }
+        let turned = truth_for(&gt, TRelFrame::Vehicle);
+        for g in [&turned[0], &turned[1]] {
+            let body = g.q.expect("attitude").inverse_transform_vector(&g.v);
+            assert!(body.x > 11.99 && body.y.abs() < 0.03, "{body}");
+        }
     }
 
     #[test]
