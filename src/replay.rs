@@ -274,6 +274,31 @@ pub const LEVELLING_S: f64 = 1.0;
 /// its block only.
 pub const LEVELLING_BLOCK_S: f64 = 0.1;
 
+/// The IMU sample a truth start begins at: the first from which the IMU runs [`LEVELLING_S`]
+/// without a gap (an interval above `gap_s`), looked for within the first 3 × [`LEVELLING_S`]
+/// of data; the first sample when there is none. Started before a gap, the filter would
+/// propagate across it on interpolated inputs, and the covariance it then widens by what the
+/// gap may have hidden (`[pipeline.limits] gap_gyro_sigma`) would undo the start: KITTI's
+/// 2011_09_30_drive_0020 has a 1.74 s gap after its first sample, which widened the attitude's
+/// σ from 0.3° to 10°. The samples before it have no estimate.
+fn truth_start(imu: &[ImuSample], gap_s: f64) -> usize {
+    let Some(t0) = imu.first().map(|s| s.t) else {
+        return 0;
+    };
+    let mut from = 0;
+    for (k, w) in imu.windows(2).enumerate() {
+        if w[1].t > t0 + 3.0 * LEVELLING_S {
+            break;
+        }
+        if w[1].t - w[0].t > gap_s {
+            from = k + 1;
+        } else if w[1].t - imu[from].t >= LEVELLING_S - 1e-9 {
+            return from;
+        }
+    }
+    0
+}
+
 /// A truth start's [`Levelling`]: the IMU's velocity increment over the first
 /// [`LEVELLING_S`] of data against the truth's (None when the truth has no velocity there).
 /// A stop levels the IMU from its accelerometer; a drive that starts moving has no stop, and
@@ -506,15 +531,21 @@ pub fn run_parts(
 ) -> Result<Run, ReplayError> {
     let auto = init == InitChoice::Auto;
     let has_truth_start = seq.gt.first().is_some_and(|g| g.q.is_some());
-    let first = seq
-        .imu
-        .first()
-        .ok_or_else(|| ReplayError::Empty(seq.name.clone()))?;
+    if seq.imu.is_empty() {
+        return Err(ReplayError::Empty(seq.name.clone()));
+    }
     let init = match init {
         InitChoice::Auto if has_truth_start && !starts_stopped(&seq.gt) => InitChoice::Truth,
         InitChoice::Auto => InitChoice::Stop,
         other => other,
     };
+    // A truth start begins where the IMU first runs a levelling window without a gap: a gap
+    // right after it would widen the attitude it was given by what the gap may have hidden.
+    let start = match init {
+        InitChoice::Truth => truth_start(&seq.imu, cfg.limits.gap_s),
+        _ => 0,
+    };
+    let first = &seq.imu[start];
     let mode = match init {
         InitChoice::Truth => {
             let g = seq
@@ -581,7 +612,7 @@ pub fn run_parts(
     let mut rejected = Vec::new();
     let mut bias_trial = None;
     let n = seq.imu.len();
-    for (i, s) in seq.imu.iter().enumerate() {
+    for (i, s) in seq.imu.iter().enumerate().skip(start) {
         let mut step = pipeline.step(s);
         if let Some(t) = &mut trial {
             if let Some(outcome) = t.step(s, &mut pipeline, &mut step) {
@@ -682,6 +713,36 @@ mod tests {
     /// attitude · imu.
     fn miss_deg(level: &Levelling, attitude: &Rotation3<f64>) -> f64 {
         (attitude * level.imu).angle(&level.world).to_degrees()
+    }
+
+    #[test]
+    fn a_truth_start_begins_where_the_imu_first_runs_a_second_without_a_gap() {
+        let at = |times: &[f64]| -> Vec<ImuSample> {
+            times
+                .iter()
+                .map(|&t| ImuSample::new(t, Vector3::zeros(), Vector3::zeros()))
+                .collect()
+        };
+        let every = |from: f64, to: f64| -> Vec<f64> {
+            let n = ((to - from) / 0.01).round() as usize;
+            (0..=n).map(|k| from + k as f64 * 0.01).collect()
+        };
+        // No gap: the first sample.
+        assert_eq!(truth_start(&at(&every(0.0, 5.0)), 0.05), 0);
+        // A gap after the first sample (KITTI 0020): the sample after it.
+        let mut t = vec![0.0];
+        t.extend(every(1.74, 5.0));
+        assert_eq!(truth_start(&at(&t), 0.05), 1);
+        // Two gaps in the first second: after the second.
+        let mut t = every(0.0, 0.3);
+        t.extend(every(0.5, 0.8));
+        t.extend(every(1.0, 5.0));
+        let imu = at(&t);
+        assert_eq!(imu[truth_start(&imu, 0.05)].t, 1.0);
+        // No whole second without a gap in the first three: the first sample, as before.
+        let t: Vec<f64> = (0..40).map(|k| k as f64 * 0.1).collect();
+        assert_eq!(truth_start(&at(&t), 0.05), 0);
+        assert_eq!(truth_start(&[], 0.05), 0);
     }
 
     #[test]

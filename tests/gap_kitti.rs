@@ -32,3 +32,28 @@ fn a_gap_in_a_turn_no_longer_costs_the_heading() {
     );
     assert!(t_widened < 0.9 * t_white, "{t_widened} against {t_white}");
 }
+
+/// 2011_09_30_drive_0020's IMU stops for 1.74 s right after its first sample. A truth start
+/// there would be widened by the gap at once (its attitude σ from 0.3° to 10°); the start moves
+/// to the first sample after it, from which the IMU runs a whole levelling window.
+#[test]
+fn a_truth_start_begins_after_a_gap_at_the_start_of_the_drive() {
+    let Some(kitti) = shared_data::dir("kitti", "2011_09_30_drive_0020/imu.csv") else {
+        return;
+    };
+    let seq = rinsw::dataset::load(&kitti.join("2011_09_30_drive_0020")).expect("load");
+    let cfg = PipelineConfig::default();
+    let lead = seq.imu[1].t - seq.imu[0].t;
+    assert!(lead > 1.0, "the drive starts with its gap: {lead} s");
+    let (run, _) = shared_data::run_lstm(&seq, &cfg);
+    let first = run.outputs.first().expect("outputs");
+    assert_eq!(first.t, seq.imu[1].t, "the run starts after the gap");
+    // The start keeps the levelled tilt: no widening by a gap behind it.
+    let tilt = first
+        .sigma
+        .fixed_rows::<2>(rinsw::nav::iekf::ROT)
+        .max()
+        .to_degrees();
+    println!("start at {:.2} s, tilt σ {tilt:.2}°", first.t);
+    assert!(tilt < 1.0, "tilt σ {tilt}° at the start");
+}
