@@ -143,9 +143,10 @@ fn streaming_equals_the_recorded_replay_of_training() {
         .fold(0.0, f64::max);
     assert!(moved > 1e-3, "{moved}");
     assert!(streamed.outputs.iter().any(|o| o.noise.lat < 0.9));
-    // The recorded drive's fixed t_rel is eval's.
-    let t = crate::eval::kitti::t_rel(&fixed.trajectory(), &seq.gt).map(|t| t.mean_pct);
-    assert_eq!(drive.fixed_t_rel, t);
+    // The recorded drive's fixed t_rel is eval's (Table I's pairing).
+    let vehicle = crate::eval::TRelFrame::Vehicle;
+    let m = crate::eval::evaluate(&fixed.trajectory(), &seq.gt, vehicle).expect("metrics");
+    assert_eq!(drive.fixed_t_rel, m.t_rel_pct);
 }
 
 #[test]

@@ -19,10 +19,11 @@
 //! trained on) is lowest.
 
 use super::{CovConfig, CovModel, NoiseModel, RateMeter, MAX_INPUTS};
-use crate::dataset::Sequence;
+use crate::dataset::{GtSample, Sequence};
 use crate::detector::invariant::InvariantFrontEnd;
 use crate::detector::spec::DetectorSpec;
 use crate::detector::{Detector, DetectorKind, Scores, Thresholds};
+use crate::eval::frame::{truth_for, TRelFrame};
 use crate::eval::kitti::t_rel;
 use crate::nav::iekf::NoiseScale;
 use crate::nav::imu::ImuSample;
@@ -95,6 +96,8 @@ pub struct Drive {
     block_of: Arc<[u32]>,
     /// t_rel with the fixed N, %.
     pub fixed_t_rel: Option<f64>,
+    /// The truth as Table I scores it (its attitude in the vehicle frame: `eval::frame`).
+    truth: Vec<GtSample>,
 }
 
 /// Passes a detector's scores through and keeps them.
@@ -256,7 +259,8 @@ impl Drive {
             .lock()
             .map(|mut r| std::mem::take(&mut *r))
             .unwrap_or_default();
-        let fixed = t_rel(&run.trajectory(), &seq.gt);
+        let truth = truth_for(&seq.gt, TRelFrame::Vehicle);
+        let fixed = t_rel(&run.trajectory(), &truth);
         Ok(Self {
             init: run.init,
             detector: meta.0,
@@ -267,6 +271,7 @@ impl Drive {
             rates: rec.rates,
             block_of: rec.block_of.into(),
             fixed_t_rel: fixed.map(|t| t.mean_pct),
+            truth,
             seq,
         })
     }
@@ -276,11 +281,11 @@ impl Drive {
         self.blocks.iter()
     }
 
-    /// The drive's t_rel, %, with `model`'s noise (`None`: the fixed N); `None` if no segment
-    /// fits (or the filter never ran).
+    /// The drive's t_rel, %, as Table I scores it, with `model`'s noise (`None`: the fixed N);
+    /// `None` if no segment fits (or the filter never ran).
     pub fn t_rel(&self, model: Option<&CovModel>, cfg: &PipelineConfig) -> Option<f64> {
         let run = self.run(model, cfg).ok()?;
-        t_rel(&run.trajectory(), &self.seq.gt).map(|t| t.mean_pct)
+        t_rel(&run.trajectory(), &self.truth).map(|t| t.mean_pct)
     }
 
     /// Replay the drive with `model`'s noise.
