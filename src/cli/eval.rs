@@ -30,7 +30,7 @@ pub struct EvalArgs {
     /// attitude against the truth turned into the vehicle frame (by the truth's own velocity);
     /// `imu`, the IMU's attitude against the truth as recorded (the paper's and AI-IMU's
     /// convention, for a truth that is the IMU's, as KITTI's); `box`, the vehicle attitude
-    /// against the truth as recorded (the tables before 2026-12-18).
+    /// against the truth as recorded (what the tables scored before this choice existed).
     #[arg(long, value_parser = crate::choice::<TRelFrame>(), default_value_t = TRelFrame::Vehicle)]
     pub t_rel_frame: TRelFrame,
 }
