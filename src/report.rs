@@ -6,10 +6,11 @@
 use crate::dataset::Sequence;
 use crate::detector::DetectorKind;
 use crate::eval::slip::SlipScore;
-use crate::eval::{self, Metrics};
+use crate::eval::{self, Metrics, TRelFrame};
 use crate::nav::iekf::MOUNT;
 use crate::output::{NavOutput, Status};
 use crate::replay::{InitChoice, Method, Run};
+use crate::text::Named;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::io::{self, Write};
@@ -25,6 +26,8 @@ pub struct TableRow {
     pub init: InitChoice,
     /// The noise of y_lat / y_up: "learned" or "fixed" ([`crate::covariance`]).
     pub covariances: String,
+    /// Which attitudes the t_rel compares (`--t-rel-frame`, [`eval::frame`]).
+    pub t_rel_frame: String,
     /// The figures of [`eval::evaluate`], in the JSON at this level.
     #[serde(flatten)]
     pub metrics: Metrics,
@@ -52,8 +55,15 @@ pub fn slip_cap_deg(seq: &Sequence) -> f64 {
 }
 
 impl TableRow {
-    /// The row of one run of `seq`, with its metrics and, for RINS-W, its slip feed's score.
-    pub fn new(seq: &Sequence, run: &Run, detector: DetectorKind, metrics: Metrics) -> TableRow {
+    /// The row of one run of `seq`, with its metrics (t_rel scored as `frame` says) and, for
+    /// RINS-W, its slip feed's score.
+    pub fn new(
+        seq: &Sequence,
+        run: &Run,
+        detector: DetectorKind,
+        metrics: Metrics,
+        frame: TRelFrame,
+    ) -> TableRow {
         let slip = run.slip_series();
         TableRow {
             name: seq.name.to_string(),
@@ -66,6 +76,7 @@ impl TableRow {
                 "fixed"
             }
             .to_string(),
+            t_rel_frame: frame.name().to_string(),
             metrics,
             mounting_rpy_deg: final_mounting(run).map(|m| m.0),
             mounting_sigma_deg: final_mounting(run).map(|m| m.1),
@@ -163,6 +174,7 @@ pub fn format_table(rows: &[TableRow]) -> String {
     }
     let methods = ["IMU", "RINS-W"];
     let det = rows.first().map(|r| r.detector.as_str()).unwrap_or("");
+    let frame = rows.first().map(|r| r.t_rel_frame.as_str()).unwrap_or("");
     let filtered: Vec<&TableRow> = rows.iter().filter(|r| r.method == "RINS-W").collect();
     let learned = filtered
         .iter()
@@ -176,7 +188,7 @@ pub fn format_table(rows: &[TableRow]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "Table I — m-ATE / aligned m-ATE / final error (m), t_rel (%); RINS-W detector: {det}, covariances: {cov}"
+        "Table I — m-ATE / aligned m-ATE / final error (m), t_rel (%, --t-rel-frame {frame}); RINS-W detector: {det}, covariances: {cov}"
     );
     let _ = writeln!(
         out,

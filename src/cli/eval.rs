@@ -71,7 +71,9 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
                 eval::evaluate(&traj, &seq.gt, a.t_rel_frame)
             };
             match (scored, run.never_initialised(&cfg)) {
-                (Some(m), _) => rows.push(TableRow::new(&seq, run, a.run.detector, m)),
+                (Some(m), _) => {
+                    rows.push(TableRow::new(&seq, run, a.run.detector, m, a.t_rel_frame))
+                }
                 (None, Some(why)) => eprintln!("{} {}: {why}", seq.name, run.method.label()),
                 (None, None) => eprintln!(
                     "{} {}: no ground truth overlaps the estimate, no metrics",

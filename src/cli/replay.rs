@@ -51,7 +51,13 @@ pub fn replay_cmd(a: ReplayArgs) -> Result<()> {
         report::write_samples_csv(std::io::BufWriter::new(file), &run.outputs)
             .with_context(|| format!("writing {}", csv.display()))?;
         if let Some(m) = eval::evaluate(&traj, &seq.gt, eval::TRelFrame::Vehicle) {
-            rows.push(TableRow::new(&seq, run, a.run.detector, m));
+            rows.push(TableRow::new(
+                &seq,
+                run,
+                a.run.detector,
+                m,
+                eval::TRelFrame::Vehicle,
+            ));
         }
         for (i, r) in run.rejected.iter().take(5) {
             eprintln!("{}: sample {i}: {r}", seq.name);

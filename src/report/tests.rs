@@ -26,7 +26,7 @@ fn rows_of(seq: &Sequence, runs: &[Run]) -> Vec<TableRow> {
         .map(|r| {
             let m = eval::evaluate(&r.trajectory(), &seq.gt, eval::TRelFrame::Vehicle)
                 .expect("metrics");
-            TableRow::new(seq, r, DetectorKind::Oracle, m)
+            TableRow::new(seq, r, DetectorKind::Oracle, m, eval::TRelFrame::Vehicle)
         })
         .collect()
 }

@@ -19,8 +19,9 @@ fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
 
-/// The RINS-W row of `eval --json`: (t_rel %, m-ATE m).
-fn rinsw_row(o: &Output) -> (f64, f64) {
+/// The RINS-W row of `eval --json`: (t_rel %, m-ATE m), after checking that it names the
+/// pairing it was scored with.
+fn rinsw_row(o: &Output, frame: &str) -> (f64, f64) {
     assert!(o.status.success(), "{}", text(&o.stderr));
     let doc: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
     let row = doc["sequences"]
@@ -29,6 +30,7 @@ fn rinsw_row(o: &Output) -> (f64, f64) {
         .iter()
         .find(|r| r["method"] == "RINS-W")
         .expect("a RINS-W row");
+    assert_eq!(row["t_rel_frame"], frame, "{row}");
     let num = |k: &str| row[k].as_f64().unwrap_or_else(|| panic!("{k} in {row}"));
     (num("t_rel_pct"), num("m_ate_m"))
 }
@@ -49,7 +51,7 @@ fn the_three_pairings_score_one_trajectory_with_one_position_error() {
     let score = |frame: Option<&str>| {
         let mut args = vec!["eval", drive, "--json"];
         args.extend(frame.map(|f| ["--t-rel-frame", f]).into_iter().flatten());
-        rinsw_row(&rinsw(&args))
+        rinsw_row(&rinsw(&args), frame.unwrap_or("vehicle"))
     };
     let default = score(None);
     let vehicle = score(Some("vehicle"));
@@ -85,6 +87,14 @@ fn the_imu_pairing_is_refused_on_a_turned_imu_and_a_typo_is_named() {
         err.contains("--t-rel-frame imu") && err.contains("--mount-imu"),
         "{err}"
     );
+    // The table's title says which pairing it scored.
+    let o = rinsw(&["eval", drive, "--t-rel-frame", "box"]);
+    let title = text(&o.stdout)
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .to_string();
+    assert!(title.contains("t_rel (%, --t-rel-frame box)"), "{title}");
     let o = rinsw(&["eval", drive, "--t-rel-frame", "vehicel"]);
     let err = text(&o.stderr);
     assert!(!o.status.success());
