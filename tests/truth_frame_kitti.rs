@@ -6,7 +6,8 @@
 
 mod shared_data;
 
-use rinsw::eval::frame::{travel_direction, vehicle_in_truth_body};
+use nalgebra::Vector3;
+use rinsw::eval::frame::vehicle_in_truth_body;
 use rinsw::eval::TRelFrame;
 use rinsw::pipeline::PipelineConfig;
 use rinsw::report::final_mounting;
@@ -28,7 +29,8 @@ fn the_boxs_tilt_from_the_truth_matches_the_filters_mounting_and_the_vehicle_fra
     for drive in DRIVES {
         let seq = rinsw::dataset::load(&kitti.join(drive)).expect("load");
         let r_ov = vehicle_in_truth_body(&seq.gt).expect("a drive at speed");
-        let d = travel_direction(&r_ov);
+        // The vehicle's x axis in the box: the direction of travel.
+        let d = r_ov * Vector3::x();
         let (pitch, yaw) = (
             d.z.atan2(d.x.hypot(d.y)).to_degrees(),
             d.y.atan2(d.x).to_degrees(),

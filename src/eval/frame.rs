@@ -114,12 +114,6 @@ pub fn truth_for(gt: &[GtSample], frame: TRelFrame) -> Vec<GtSample> {
         .collect()
 }
 
-/// The direction of travel of [`vehicle_in_truth_body`] in the truth's body frame (for
-/// messages and tests).
-pub fn travel_direction(r_ov: &UnitQuaternion<f64>) -> Vector3<f64> {
-    r_ov * Vector3::x()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -158,7 +152,7 @@ mod tests {
         let gt = drive((0.3f64.to_radians(), pitch, yaw), 12.0, 400, 5);
         let r_ov = vehicle_in_truth_body(&gt).expect("enough rows at speed");
         // In the box, the vehicle's x (the direction of travel) is the box-frame velocity.
-        let d = travel_direction(&r_ov);
+        let d = r_ov * Vector3::x();
         let want = gt[1]
             .q
             .expect("attitude")
